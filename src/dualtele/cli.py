@@ -1,0 +1,126 @@
+"""The `dualtele` command line. Thin: parse, load the config once, call the subsystem's run().
+
+User errors (bad files, bad values, unwritable folders) end with a one-paragraph message and
+exit status 2, never a traceback. Subsystems add their commands in `_register()`.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+import click
+
+from dualtele.config import ConfigError, Experiment, load_config
+
+
+class UserError(click.ClickException):
+    """Exit status 2 with a clear message (click prints 'Error: ...')."""
+    exit_code = 2
+
+
+def user_errors(fn):
+    """Turn the project's user-facing exceptions into exit status 2 and one message."""
+    @functools.wraps(fn)
+    def wrapper(*a, **kw):
+        try:
+            return fn(*a, **kw)
+        except ConfigError as e:
+            raise UserError(str(e)) from None
+        except OutputError as e:
+            raise UserError(str(e)) from None
+    return wrapper
+
+
+from dualtele.io.rundir import OutputError  # noqa: E402  (after UserError: rundir is light)
+
+
+def config_argument(fn):
+    """CONFIG plus repeatable --set dotted.key=value, loaded and validated once."""
+    fn = click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                      help="override one config value (repeatable), validated like the file")(fn)
+    fn = click.argument("config", type=click.Path(dir_okay=False, path_type=Path))(fn)
+    return fn
+
+
+def load(config: Path, overrides: tuple[str, ...]) -> Experiment:
+    return load_config(config, overrides)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="dualtele")
+def cli() -> None:
+    """dualtele: dual-user teleoperation under unknown constant delays."""
+
+
+@cli.command()
+@config_argument
+@user_errors
+def validate(config: Path, overrides: tuple[str, ...]) -> None:
+    """Check CONFIG (and overrides) without running it."""
+    cfg = load(config, overrides)
+    click.echo(f"{config}: ok ({cfg.name}, {cfg.timing.n_ticks} ticks at {1 / cfg.timing.Ts:g} Hz, "
+               f"alpha={cfg.alpha}, d=({cfg.delays.d1}, {cfg.delays.d2}, {cfg.delays.d3}) s, hash {cfg.hash()})")
+
+
+@cli.command()
+@config_argument
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="run folder to write (time series, metrics.json, figures)")
+@click.option("--overwrite", is_flag=True, help="replace a run already in --out")
+@click.option("--no-progress", is_flag=True, help="no progress bar")
+@user_errors
+def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no_progress: bool) -> None:
+    """Run CONFIG in the deterministic single-process lock-step runner."""
+    from dualtele.runtime.lockstep import run as run_lockstep
+
+    cfg = load(config, overrides)
+    result = run_lockstep(cfg, out_dir=out, overwrite=overwrite, progress=not no_progress)
+    m = result.metrics
+    click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
+               f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "
+               f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}, max|S| {m['sliding']['max_abs_S']:.3g}")
+    if not m["stable"]:
+        click.echo(f"  diverged: {m.get('diverged')}", err=True)
+
+
+@cli.command()
+@click.option("--markdown", is_flag=True, help="print the field reference as Markdown (docs/config.md)")
+def schema(markdown: bool) -> None:
+    """Print the configuration schema (JSON schema, or the Markdown field reference)."""
+    import json
+
+    from dualtele.config import schema_markdown
+    if markdown:
+        click.echo(schema_markdown())
+    else:
+        click.echo(json.dumps(Experiment.model_json_schema(), indent=1))
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.3g}"
+
+
+def _register() -> None:
+    """Subsystem commands (each module defines click commands and adds them here)."""
+    import importlib
+    for mod in ("dualtele.analysis.commands",):
+        try:
+            m = importlib.import_module(mod)
+        except ModuleNotFoundError as e:
+            if e.name != mod:
+                raise
+            continue
+        m.register(cli)
+
+
+_register()
+
+
+def main() -> None:
+    cli(prog_name="dualtele")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
