@@ -105,7 +105,9 @@ def _fmt(v) -> str:
 def _register() -> None:
     """Subsystem commands (each module defines click commands and adds them here)."""
     import importlib
-    for mod in ("dualtele.analysis.commands",):
+    for mod in ("dualtele.analysis.commands",    # passivity, stability, sweep
+                "dualtele.runtime.commands",     # node, launch, report
+                "dualtele.viz.commands"):        # view
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as e:

@@ -173,11 +173,14 @@ class SensorNoise(Strict):
 
 
 class ObserverCfg(Strict):
-    """Kalman force observer (eqs. 36-49); per axis, state [x, xd, dF/dt, F]."""
-    q_x: float = Q(1e-10, "m^2", "process noise variance on x", ge=0)
-    q_v: float = Q(1e-6, "(m/s)^2", "process noise variance on xd", ge=0)
-    q_dF: float = Q(1e2, "(N/s)^2", "process noise variance on dF/dt (the force's random-walk slope)", gt=0)
-    q_F: float = Q(1e-4, "N^2", "process noise variance on F", ge=0)
+    """Kalman force observer (eqs. 36-49); per axis, state [x, xd, dF/dt, F].
+
+    q_* are white-noise intensities (variance growth per second; the filter uses q * Ts per
+    tick, so one setting serves every sample rate); r_* are per-sample variances."""
+    q_x: float = Q(1e-10, "m^2/s", "process noise variance on x", ge=0)
+    q_v: float = Q(1e-6, "(m/s)^2/s", "process noise variance on xd", ge=0)
+    q_dF: float = Q(1e2, "(N/s)^2/s", "process noise variance on dF/dt (the force's random-walk slope)", gt=0)
+    q_F: float = Q(1e-4, "N^2/s", "process noise variance on F", ge=0)
     r_x: float = Q(1e-8, "m^2", "measurement noise variance of x", gt=0)
     r_v: float = Q(1e-6, "(m/s)^2", "measurement noise variance of xd", gt=0)
     gain: Literal["steady", "recursive"] = Q(

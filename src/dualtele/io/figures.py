@@ -1,0 +1,54 @@
+"""PNG figures in the manner of the paper's Figs. 3-5: per axis, positions and forces."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from dualtele.io.timeseries import AXES  # noqa: E402
+
+# one colour per signal, the same in every figure (and in the Rerun views)
+COLOURS = {
+    "x_m1": "tab:blue", "x_m2": "tab:orange", "x_s": "tab:green", "x_sd": "black",
+    "F_h1": "tab:blue", "F_h1_hat": "tab:cyan", "F_h2": "tab:orange", "F_h2_hat": "gold",
+    "F_e": "tab:green", "F_e_hat": "lime", "S": "tab:red",
+}
+
+
+def write_figures(data: dict, out_dir: Path, title: str) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    m1, m2, s = data["m1"], data["m2"], data["slave"]
+    fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
+    for j, ax_name in enumerate(AXES):
+        a = axes[0, j]
+        a.plot(m1["t"], m1[f"x_{ax_name}"], color=COLOURS["x_m1"], label="$x_{m1}$")
+        a.plot(m2["t"], m2[f"x_{ax_name}"], color=COLOURS["x_m2"], label="$x_{m2}$")
+        a.plot(s["t"], s[f"x_{ax_name}"], color=COLOURS["x_s"], label="$x_s$")
+        a.plot(s["t"], s[f"x_sd_{ax_name}"], "--", color=COLOURS["x_sd"], lw=1,
+               label=r"$x_{sd}=\alpha x_{m1}^{d1}+(1-\alpha)x_{m2}^{d2}$")
+        a.set_ylabel(f"position {ax_name} [m]")
+        a = axes[1, j]
+        a.plot(m1["t"], m1[f"F_h_{ax_name}"], color=COLOURS["F_h1"], label="$F_{h1}$")
+        a.plot(m1["t"], m1[f"F_h_hat_{ax_name}"], ":", color=COLOURS["F_h1_hat"], label=r"$\hat F_{h1}$")
+        a.plot(m2["t"], m2[f"F_h_{ax_name}"], color=COLOURS["F_h2"], label="$F_{h2}$")
+        a.plot(m2["t"], m2[f"F_h_hat_{ax_name}"], ":", color=COLOURS["F_h2_hat"], label=r"$\hat F_{h2}$")
+        a.plot(s["t"], s[f"F_e_{ax_name}"], color=COLOURS["F_e"], label="$F_e$")
+        a.set_ylabel(f"force {ax_name} [N]")
+        a = axes[2, j]
+        a.plot(s["t"], s[f"S_{ax_name}"], color=COLOURS["S"], label="$S$")
+        a.set_ylabel(f"sliding variable S {ax_name} [m/s]")
+        a.set_xlabel("t [s]")
+        for a in axes[:, j]:
+            a.grid(alpha=0.3)
+    for i in range(3):
+        axes[i, 0].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = out_dir / "teleoperation.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]

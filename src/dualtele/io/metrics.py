@@ -1,0 +1,73 @@
+"""metrics.json: objective errors of eqs. 4-9, observer accuracy, the sliding variable, stability.
+
+Every objective is measured as the node that owns it saw it (its desired value built from
+the delayed values it received), after the warm-up:
+  x_s  = x_s  - x_sd   (slave, eq. 4)        F_h1 = F_h1 - F_h1d  (master 1, eq. 7; F_h1d = r_1)
+  x_m1 = x_m1 - x_m1d  (master 1, eq. 5)     F_h2 = F_h2 - F_h2d  (master 2, eq. 8)
+  x_m2 = x_m2 - x_m2d  (master 2, eq. 6)     F_e  = F_e  - F_ed   (slave, eq. 9)
+rms: root mean square of the error's Euclidean norm; max: its largest value; nrmse: rms over
+the peak-to-peak range of the desired signal (the larger of the two axes' ranges), None when
+that range is zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dualtele.io.timeseries import vec
+
+OBJECTIVES = {
+    #  name : (node, actual, desired)
+    "x_s": ("slave", "x", "x_sd"),
+    "x_m1": ("m1", "x", "x_des"),
+    "x_m2": ("m2", "x", "x_des"),
+    "F_h1": ("m1", "F_h", "r"),
+    "F_h2": ("m2", "F_h", "r"),
+    "F_e": ("slave", "F_e", "F_ed"),
+}
+
+
+def error_stats(actual: np.ndarray, desired: np.ndarray) -> dict:
+    if len(actual) == 0:
+        return {"rms": None, "nrmse": None, "max": None}
+    err = np.linalg.norm(actual - desired, axis=1)
+    rms = float(np.sqrt(np.mean(err ** 2)))
+    span = float(np.max(np.ptp(desired, axis=0)))
+    return {"rms": rms, "nrmse": (rms / span) if span > 0 else None, "max": float(err.max())}
+
+
+def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, config_hash: str,
+                    diverged: str | None = None) -> dict:
+    def window(node: str) -> np.ndarray:
+        return data[node]["t"] >= warmup
+
+    objectives = {}
+    finite = True
+    for name, (node, act, des) in OBJECTIVES.items():
+        w = window(node)
+        a, d = vec(data[node], act)[w], vec(data[node], des)[w]
+        finite &= bool(np.isfinite(a).all() and np.isfinite(d).all())
+        objectives[name] = error_stats(a, d)
+    observer = {}
+    for m in ("m1", "m2"):
+        w = window(m)
+        observer[m] = {k: v for k, v in error_stats(vec(data[m], "F_h")[w], vec(data[m], "F_h_hat")[w]).items()
+                       if k in ("rms", "nrmse")}
+    ws = window("slave")
+    observer["slave"] = {k: v for k, v in error_stats(vec(data["slave"], "F_e")[ws],
+                                                        vec(data["slave"], "F_e_hat")[ws]).items()
+                         if k in ("rms", "nrmse")}
+    S = vec(data["slave"], "S")
+    max_S = float(np.max(np.abs(S))) if len(S) else 0.0
+    stable = diverged is None and finite and np.isfinite(max_S)
+    return {
+        "stable": bool(stable),
+        "diverged": diverged,
+        "warmup_s": warmup,
+        "duration_s": float(max(data[n]["t"][-1] if len(data[n]["t"]) else 0.0 for n in data)),
+        "objectives": objectives,
+        "observer": observer,
+        "sliding": {"max_abs_S": max_S,
+                    "max_abs_S_after_warmup": float(np.max(np.abs(S[ws]))) if ws.any() else None},
+        "config_hash": config_hash,
+    }

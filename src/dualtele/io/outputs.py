@@ -1,0 +1,38 @@
+"""Writes a run folder (see io/rundir.py for the layout); shared by every runner."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from dualtele.config import Experiment, dump_yaml
+from dualtele.io.rundir import prepare_run_dir, write_json_atomic
+from dualtele.io.timeseries import Columns, Recorder
+
+
+class RunWriter:
+    def __init__(self, cfg: Experiment, out_dir: Path, overwrite: bool = False):
+        self.cfg = cfg
+        self.out = prepare_run_dir(out_dir, overwrite)
+        (self.out / "config.yaml").write_text(dump_yaml(cfg))
+        self.recorders: dict[str, Recorder] = {}
+        self.schemas: dict[str, dict] = {}
+
+    def recorder(self, node: str, columns: Columns, capacity: int, keep: bool = True) -> Recorder:
+        r = Recorder(columns, capacity, self.out / f"{node}.csv", keep=keep)
+        self.recorders[node] = r
+        self.schemas[node] = columns.schema()
+        (self.out / "columns.json").write_text(json.dumps(self.schemas, indent=1) + "\n")
+        return r
+
+    def close_series(self) -> None:
+        for r in self.recorders.values():
+            r.close()
+
+    def finish(self, data: dict, metrics: dict) -> None:
+        self.close_series()
+        if self.cfg.output.figures:
+            from dualtele.io.figures import write_figures
+            write_figures(data, self.out / "figures", f"{self.cfg.name}: alpha = {self.cfg.alpha}, "
+                          f"d = ({self.cfg.delays.d1}, {self.cfg.delays.d2}, {self.cfg.delays.d3}) s")
+        write_json_atomic(self.out / "metrics.json", metrics)   # last: marks the run complete

@@ -1,0 +1,137 @@
+"""Deterministic single-process lock-step runner: the three nodes on a simulated clock,
+exchanging encoded messages through an in-memory bus and the receivers' delay lines.
+
+Each tick k (t = k Ts): every node polls its inbox (messages released at or before t), every
+node steps and publishes, then every device advances by Ts. A message published at tick k is
+therefore visible from tick k + max(1, ceil(d / Ts)) on. Same config and seed: the same bits.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dualtele.config import Experiment, base_dir_of
+from dualtele.devices.sim import SimMasterDevice, SimSlaveRobot
+from dualtele.messages.codec import encode
+from dualtele.messages.types import NODES
+from dualtele.nodes.master import MasterNode
+from dualtele.nodes.slave import SlaveNode
+from dualtele.transport.delay import channel_delay, seconds_to_ns
+from dualtele.transport.inbox import Inbox
+from dualtele.transport.memory import MemoryBus
+
+
+@dataclass
+class RunResult:
+    metrics: dict
+    data: dict                           # node -> column -> values
+    out_dir: Path | None = None
+    timing: dict = field(default_factory=dict)
+
+
+def build_nodes(cfg: Experiment):
+    """Simulated devices and the three nodes, seeded per node from the config's seed."""
+    seed = cfg.timing.seed
+    base = base_dir_of(cfg)
+    devs = {
+        "m1": SimMasterDevice(cfg.m1, cfg.timing, np.random.default_rng([seed, 1]), base),
+        "m2": SimMasterDevice(cfg.m2, cfg.timing, np.random.default_rng([seed, 2]), base),
+        "slave": SimSlaveRobot(cfg.slave, cfg.env, cfg.timing, np.random.default_rng([seed, 3])),
+    }
+    nodes = {
+        "m1": MasterNode(cfg, "m1", devs["m1"]),
+        "m2": MasterNode(cfg, "m2", devs["m2"]),
+        "slave": SlaveNode(cfg, devs["slave"]),
+    }
+    return devs, nodes
+
+
+def make_inbox(cfg: Experiment, node: str, validate=None) -> Inbox:
+    return Inbox(node, {p: seconds_to_ns(channel_delay(cfg.delays, p, node)) for p in NODES if p != node},
+                 validate=validate)
+
+
+def divergence(cfg: Experiment, node: str, row: np.ndarray, columns) -> str | None:
+    """None while the node's recorded state is finite and inside the configured limits."""
+    if not np.isfinite(row).all():
+        bad = [n for n, v in zip(columns.names, row) if not np.isfinite(v)]
+        return f"{node}: non-finite {', '.join(bad[:4])}"
+    x = row[columns.slices["x"]]
+    if float(np.max(np.abs(x))) > cfg.limits.position:
+        return f"{node}: |x| = {float(np.max(np.abs(x))):.3g} m > limits.position {cfg.limits.position} m"
+    fname = "F_h" if node != "slave" else "F_e"
+    f = row[columns.slices[fname]]
+    if float(np.max(np.abs(f))) > cfg.limits.force:
+        return f"{node}: |{fname}| = {float(np.max(np.abs(f))):.3g} N > limits.force {cfg.limits.force} N"
+    return None
+
+
+def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
+        progress: bool = False, observers=()) -> RunResult:
+    """Run the experiment; write the run folder if out_dir is given. `observers` are objects
+    with on_row(node, row, columns) / close() (e.g. the Rerun logger)."""
+    from dualtele.io.outputs import RunWriter
+
+    writer = RunWriter(cfg, out_dir, overwrite) if out_dir is not None else None
+    devs, nodes = build_nodes(cfg)
+    inboxes = {n: make_inbox(cfg, n) for n in NODES}
+    bus = MemoryBus(inboxes)
+    n_ticks = cfg.timing.n_ticks
+    Ts_ns = seconds_to_ns(cfg.timing.Ts)
+    dec = cfg.output.decimate
+    recorders = {n: (writer.recorder(n, nodes[n].columns, n_ticks // dec + 2) if writer
+                     else _memory_recorder(nodes[n].columns, n_ticks // dec + 2)) for n in NODES}
+    bar = None
+    if progress and n_ticks * 20e-6 > 3.0:       # only for runs longer than a few seconds
+        from tqdm import tqdm
+        bar = tqdm(total=n_ticks, unit="tick", desc=cfg.name, mininterval=0.5)
+    diverged = None
+    t0 = time.perf_counter()
+    k = 0
+    try:
+        for k in range(n_ticks + 1):
+            t_ns = k * Ts_ns
+            peers = {n: inboxes[n].poll(t_ns) for n in NODES}
+            record = (k % dec) == 0
+            for n in NODES:
+                row = recorders[n].next_row() if record else None
+                msg = nodes[n].tick(t_ns, peers[n], row)
+                bus.publish(n, encode(msg), t_ns)
+                if record:
+                    for ob in observers:
+                        ob.on_row(n, row, nodes[n].columns)
+                    why = divergence(cfg, n, row, nodes[n].columns)
+                    if why and diverged is None:
+                        diverged = f"t = {t_ns * 1e-9:.3f} s: {why}"
+            if diverged:
+                break
+            for d in devs.values():
+                d.advance()
+            if bar is not None and k % 1000 == 0:
+                bar.update(min(1000, n_ticks - bar.n))
+    finally:
+        if bar is not None:
+            bar.close()
+        for ob in observers:
+            ob.close()
+    wall = time.perf_counter() - t0
+    data = {n: recorders[n].data() for n in NODES}
+    from dualtele.io.metrics import compute_metrics
+    metrics = compute_metrics(data, cfg.limits.warmup, cfg.hash(), diverged)
+    metrics["channels"] = {}
+    for n in NODES:
+        metrics["channels"].update(inboxes[n].delay_stats())
+    timing = {"wall_s": wall, "ticks": k + 1, "real_time_factor": (k + 1) * cfg.timing.Ts / wall if wall else None}
+    metrics["runner"] = {"kind": "lockstep", **timing}
+    if writer is not None:
+        writer.finish(data, metrics)
+    return RunResult(metrics, data, out_dir, timing)
+
+
+def _memory_recorder(columns, capacity):
+    from dualtele.io.timeseries import Recorder
+    return Recorder(columns, capacity, None)

@@ -1,0 +1,86 @@
+"""A node's receiving side: per peer a delay line, the decoder, and latest-value-wins state.
+
+Transports call `deliver(peer, arrival_ns, payload)` (from any one thread per peer); the node
+loop calls `poll(now_ns)` once per tick and gets the latest released message of every peer
+(None before the first). Never falls back to an older sample: a released message whose
+sequence number is not above the newest one accepted is dropped and counted (duplicate or
+reordered). Every accepted message's end-to-end delay (send stamp to release) is kept per
+channel for the timing statistics.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dualtele.messages.codec import DecodeError, decode
+from dualtele.messages.types import Message
+from dualtele.transport.delay import DelayLine
+
+
+@dataclass
+class PeerChannel:
+    peer: str
+    line: DelayLine
+    latest: Message | None = None
+    last_release_ns: int | None = None
+    received: int = 0
+    accepted: int = 0
+    drops: Counter = field(default_factory=Counter)
+    delays_ns: list[int] = field(default_factory=list)
+
+
+class Inbox:
+    def __init__(self, node: str, peer_delays_ns: dict[str, int], validate=None):
+        self.node = node
+        self.channels = {p: PeerChannel(p, DelayLine(d)) for p, d in peer_delays_ns.items()}
+        self._validate = validate          # optional extra check: msg -> reason | None
+
+    def deliver(self, peer: str, arrival_ns: int, payload: bytes) -> None:
+        ch = self.channels.get(peer)
+        if ch is None:
+            return
+        ch.received += 1
+        ch.line.push(arrival_ns, payload)
+
+    def poll(self, now_ns: int) -> dict[str, Message | None]:
+        for ch in self.channels.values():
+            for release_ns, payload in ch.line.pop_ready(now_ns):
+                self._accept(ch, release_ns, payload)
+        return {p: ch.latest for p, ch in self.channels.items()}
+
+    def _accept(self, ch: PeerChannel, release_ns: int, payload: bytes) -> None:
+        try:
+            msg = decode(payload)
+        except DecodeError as e:
+            ch.drops[e.reason] += 1
+            return
+        if msg.sender != ch.peer:
+            ch.drops["sender"] += 1
+            return
+        if self._validate is not None:
+            reason = self._validate(msg)
+            if reason:
+                ch.drops[reason] += 1
+                return
+        if ch.latest is not None and msg.seq <= ch.latest.seq:
+            ch.drops["duplicate" if msg.seq == ch.latest.seq else "reordered"] += 1
+            return
+        ch.latest = msg
+        ch.last_release_ns = release_ns
+        ch.accepted += 1
+        ch.delays_ns.append(release_ns - msg.t_send_ns)
+
+    def delay_stats(self) -> dict[str, dict]:
+        """Per incoming channel: count, mean/p50/p99/max of send-to-release delay [s], drops."""
+        out = {}
+        for p, ch in self.channels.items():
+            d = np.asarray(ch.delays_ns, dtype=float) / 1e9
+            stats = {"received": ch.received, "accepted": ch.accepted, "drops": dict(ch.drops)}
+            if d.size:
+                stats.update(mean=float(d.mean()), p50=float(np.percentile(d, 50)),
+                             p99=float(np.percentile(d, 99)), max=float(d.max()))
+            out[f"{p}->{self.node}"] = stats
+        return out
