@@ -254,6 +254,33 @@ class Output(Strict):
 
 class Experiment(Strict):
     name: str = Q("experiment", "-", "a label")
+class NodeEndpoints(Strict):
+    """Zenoh listen endpoints per node; None: derived (`tcp/<host>:<base_port + index>`)."""
+    m1: list[str] | None = Q(None, "-", "master 1's listen endpoints, e.g. [tcp/10.0.0.1:7461]")
+    m2: list[str] | None = Q(None, "-", "master 2's listen endpoints")
+    slave: list[str] | None = Q(None, "-", "the slave's listen endpoints")
+
+
+class Transport(Strict):
+    """How the three node processes meet over Zenoh (see docs/multiprocess.md)."""
+    session_id: str = Q("dualtele", "-", "run/session id: every key expression lives under dualtele/<session_id>/",
+                        min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
+    mode: Literal["peer", "client"] = Q("peer", "-", "Zenoh mode: peer (peer-to-peer) or client (through a router in `connect`)")
+    host: str = Q("127.0.0.1", "-", "address of the derived listen endpoints (loopback unless you change it)")
+    base_port: int = Q(7461, "-", "TCP port of m1's derived endpoint; m2 uses +1, slave +2", ge=1, le=65533)
+    listen: NodeEndpoints = Field(default_factory=NodeEndpoints, description="listen endpoints per node")
+    connect: list[str] | None = Q(None, "-", "endpoints every node connects to (e.g. a router); None: the other two nodes' listen endpoints")
+    zenoh_config: str | None = Q(None, "-", "Zenoh JSON5 config file used as the base (relative to the config file); "
+                                 "then only the transport keys written in the experiment file are applied on top")
+    multicast_scouting: bool = Q(False, "-", "Zenoh multicast scouting (off: only the configured endpoints)")
+    lease: float = Q(1.0, "s", "Zenoh link lease: a silent peer is declared gone after this", gt=0, le=60)
+    start_timeout: float = Q(30.0, "s", "how long a node waits for its peers before giving up", gt=0)
+    start_lead: float = Q(0.5, "s", "delay between the start agreement and t = 0", ge=0.05, le=10)
+    congestion: Literal["drop", "block"] = Q("drop", "-", "state publishers on a full queue: drop (never block the loop) or block")
+    priority: Literal["real_time", "interactive_high", "data_high", "data"] = Q("real_time", "-", "Zenoh priority of the state stream")
+    express: bool = Q(False, "-", "Zenoh express (no batching) for the state stream")
+
+
     description: str = Q("", "-", "free text")
     timing: Timing = Field(default_factory=Timing)
     alpha: float = Q(0.5, "-", "dominance factor: authority of operator 1", ge=0, le=1)
@@ -266,6 +293,7 @@ class Experiment(Strict):
     output: Output = Field(default_factory=Output)
     _base_dir: Path | None = PrivateAttr(None)
 
+    transport: Transport = Field(default_factory=Transport)
     @model_validator(mode="after")
     def _workspace(self) -> "Experiment":
         check_workspace(self)
