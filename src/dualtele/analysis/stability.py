@@ -230,20 +230,28 @@ def spectral_roots(terms, N: int = 64) -> np.ndarray:
 
 
 def newton_root(terms, s0: complex, tol: float = 1e-11, maxit: int = 60) -> complex | None:
-    """Polish a root of det A(s) by Newton's method (derivative by a central difference)."""
+    """Polish a root of det A(s) by Newton's method (derivative by a central difference).
+
+    None if the iteration leaves the region the candidate came from (|s - s0| > 1 + |s0|) or
+    does not converge: such a candidate is a discretisation artefact, not a root.
+    """
     s = complex(s0)
-    for _ in range(maxit):
-        f = char_function(terms, s)
-        h = 1e-6 * (1 + abs(s))
-        df = (char_function(terms, s + h) - char_function(terms, s - h)) / (2 * h)
-        if df == 0 or not np.isfinite(df):
-            return None
-        step = f / df
-        s -= step
-        if not np.isfinite(s):
-            return None
-        if abs(step) < tol * (1 + abs(s)):
-            return s
+    with np.errstate(all="ignore"):
+        for _ in range(maxit):
+            try:
+                f = char_function(terms, s)
+                h = 1e-6 * (1 + abs(s))
+                df = (char_function(terms, s + h) - char_function(terms, s - h)) / (2 * h)
+            except (OverflowError, ZeroDivisionError, ValueError):
+                return None
+            if df == 0 or not (np.isfinite(df) and np.isfinite(f)):
+                return None
+            step = f / df
+            s -= step
+            if not np.isfinite(s) or abs(s - s0) > 1 + abs(s0):
+                return None
+            if abs(step) < tol * (1 + abs(s)):
+                return s
     return None
 
 
@@ -353,24 +361,26 @@ def envelope_growth(t: np.ndarray, y: np.ndarray, t_start: float) -> float | Non
 
 
 def simulate_check(cfg) -> dict:
-    """Run the lock-step simulation of ``cfg`` (nothing written) and summarise its stability.
+    """Run the lock-step simulation of ``cfg`` (nothing written) and summarise its stability."""
+    from dualtele.runtime.lockstep import run
+    return sim_verdict(cfg, run(cfg, out_dir=None, progress=False))
 
-    ``stable`` is the runner's verdict (no state left the configured limits); because force and
-    torque limits can turn an exponential growth into a bounded limit cycle, the growth rate of
-    the slave-velocity envelope is reported too, and ``verdict`` counts a run as stable only if it
+
+def sim_verdict(cfg, res) -> dict:
+    """Stability of a finished lock-step run.
+
+    ``within_limits`` is the runner's verdict (no state left the configured limits). Because force
+    and torque limits can turn an exponential growth into a bounded limit cycle, the growth rate of
+    the slave-velocity envelope is measured too, and ``stable`` counts a run as stable only if it
     stayed within the limits and its envelope did not grow faster than GROWTH_THRESHOLD.
     """
-    from dualtele.runtime.lockstep import run
-    res = run(cfg, out_dir=None, progress=False)
     m = res.metrics
     sl = res.data["slave"]
     t = np.asarray(sl["t"])
     v = np.hypot(np.asarray(sl["xd_x"]), np.asarray(sl["xd_y"]))
     ok = np.isfinite(v)
-    if m["stable"]:
-        g = envelope_growth(t[ok], v[ok], min(cfg.limits.warmup, 0.25 * cfg.timing.duration))
-    else:
-        g = envelope_growth(t[ok], v[ok], 0.0)
+    start = min(cfg.limits.warmup, 0.25 * cfg.timing.duration) if m["stable"] else 0.0
+    g = envelope_growth(t[ok], v[ok], start)
     growing = g is not None and g > GROWTH_THRESHOLD
     return {"stable": bool(m["stable"] and not growing), "within_limits": bool(m["stable"]),
             "diverged": m.get("diverged"), "growth_rate_per_s": g, "duration_s": float(t[-1]) if len(t) else 0.0,

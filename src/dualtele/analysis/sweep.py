@@ -3,6 +3,9 @@
 * ``--vary KEY=SPEC``: KEY is a dotted config key (``env.K_e``) or a shorthand (``d1``, ``d2``,
   ``d3`` for ``delays.d1`` ...); SPEC is ``start:stop:step`` (stop included within float
   tolerance) or a list ``a,b,c`` (one value is a list of one).
+* ``stable`` in the CSV is the simulation's verdict: within the configured limits *and* no
+  growing oscillation envelope (see :func:`dualtele.analysis.stability.sim_verdict`);
+  ``within_limits`` is the runner's own flag alone.
 * Points run in parallel in a ``spawn`` process pool, one process per core; each finished
   point is appended to the CSV and flushed, so an interrupted sweep resumes by skipping the
   points whose parameter values are already in the CSV.
@@ -27,7 +30,7 @@ import yaml
 
 SHORTHANDS = {"d1": "delays.d1", "d2": "delays.d2", "d3": "delays.d3"}
 OBJ_NAMES = ("x_s", "x_m1", "x_m2", "F_h1", "F_h2", "F_e")
-SIM_COLUMNS = (["stable", "diverged"] + [f"nrmse_{o}" for o in OBJ_NAMES] + [f"rms_{o}" for o in OBJ_NAMES]
+SIM_COLUMNS = (["stable", "within_limits", "growth_rate", "diverged"] + [f"nrmse_{o}" for o in OBJ_NAMES] + [f"rms_{o}" for o in OBJ_NAMES]
                + ["max_abs_S", "wall_s"])
 ANALYTIC_COLUMNS = ["an_stable", "an_margin", "an_dominant", "pass_min_eig", "pass_w_at_min"]
 
@@ -138,13 +141,17 @@ def point_config(base: dict, axes: list[Axis], values, source: str, base_dir):
 
 def run_point(base: dict, axes: list[Axis], values, source: str, base_dir, analytic: bool) -> dict:
     """One grid point (runs in a worker process): simulate, optionally analyse; a CSV row."""
+    from dualtele.analysis.stability import sim_verdict
     from dualtele.runtime.lockstep import run
     cfg = point_config(base, axes, values, source, base_dir)
     t0 = time.perf_counter()
     res = run(cfg, out_dir=None, progress=False)
     m = res.metrics
+    verdict = sim_verdict(cfg, res)
     row: dict[str, Any] = {a.label: _fmt_value(v) for a, v in zip(axes, values)}
-    row["stable"] = bool(m["stable"])
+    row["stable"] = verdict["stable"]
+    row["within_limits"] = verdict["within_limits"]
+    row["growth_rate"] = verdict["growth_rate_per_s"]
     row["diverged"] = m.get("diverged") or ""
     for o in OBJ_NAMES:
         ob = m["objectives"].get(o, {})
@@ -186,6 +193,16 @@ class Sweep:
         for v in self.points:
             point_config(self.base, self.axes, v, self.source, self.base_dir)
 
+    def repair(self) -> None:
+        """Drop a last line cut short by an interruption (no trailing newline), so appends stay aligned."""
+        if not self.csv_path.exists():
+            return
+        data = self.csv_path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            cut = data.rfind(b"\n") + 1
+            with open(self.csv_path, "r+b") as f:
+                f.truncate(cut)
+
     def done_keys(self) -> set[tuple[str, ...]]:
         if not self.csv_path.exists():
             return set()
@@ -205,12 +222,14 @@ class Sweep:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise SweepError(f"{self.out}: cannot create the sweep folder: {e}") from None
+        self.repair()
         done = self.done_keys()
         todo = [v for v in self.points if point_key(v) not in done]
         workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
         t0 = time.perf_counter()
         new_file = not self.csv_path.exists() or self.csv_path.stat().st_size == 0
         interrupted = False
+        failures: list[str] = []
         bar = None
         if progress:
             from tqdm import tqdm
@@ -230,7 +249,12 @@ class Sweep:
                     while pending:
                         fin, pending = wait(pending, return_when=FIRST_COMPLETED)
                         for fu in fin:
-                            w.writerow(fu.result())
+                            try:
+                                row = fu.result()
+                            except Exception as e:      # a point that crashed is not "done": retried on resume
+                                failures.append(f"{type(e).__name__}: {e}")
+                                continue
+                            w.writerow(row)
                             f.flush()
                             os.fsync(f.fileno())
                             if bar is not None:
@@ -256,6 +280,7 @@ class Sweep:
             "stable": sum(1 for r in rows if r["stable"] is True),
             "unstable": sum(1 for r in rows if r["stable"] is False),
             "axes": {a.label: list(a.values) for a in self.axes},
+            "failed": len(failures), "failures": failures[:10],
         }
         if self.analytic:
             both = [r for r in rows if isinstance(r.get("an_stable"), bool)]
