@@ -1,0 +1,100 @@
+"""CLI commands of the three-process runtime: `node`, `launch`, `report`."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+import click
+
+from dualtele.cli import config_argument, load, user_errors
+from dualtele.io.rundir import OutputError
+
+
+@click.command()
+@click.argument("name", type=click.Choice(["master1", "master2", "slave"]))
+@config_argument
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="run folder (shared by the three nodes on one machine): <node>.csv, <node>.stats.json")
+@click.option("--overwrite", is_flag=True, help="replace this node's outputs already in --out")
+@user_errors
+def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool) -> None:
+    """Run one node (master1, master2 or slave) of CONFIG as a real-time process over Zenoh.
+
+    Start the three in any order; each waits for the other two (transport.start_timeout)
+    and they start together. Exit: 0 finished, 2 config/output error, 3 a peer never
+    appeared, 4 stopped at a peer's request, 5 a peer runs another experiment, 128+N stopped
+    by signal N (outputs written)."""
+    from dualtele.runtime.realtime import run_node
+
+    cfg = load(config, overrides)
+    outcome = run_node(cfg, name, out, overwrite)
+    click.echo(outcome.message, err=True)
+    sys.exit(outcome.exit_code)
+
+
+@click.command()
+@config_argument
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="run folder to write (the three nodes' outputs, metrics.json, figures)")
+@click.option("--overwrite", is_flag=True, help="replace a run already in --out")
+@user_errors
+def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool) -> None:
+    """Start the three nodes of CONFIG as processes, stream their logs, wait, and report.
+
+    Ctrl-C stops all three (they still write their outputs)."""
+    from dualtele.io.rundir import prepare_run_dir
+    from dualtele.runtime.launcher import CLI_OF, Launcher, describe_exit
+    from dualtele.runtime.report import report, summary
+
+    cfg = load(config, overrides)                       # fail early, once, on a bad config
+    prepare_run_dir(out, overwrite)
+    interrupted = []
+
+    def on_signal(signum, _frame):
+        interrupted.append(signum)
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    limit = cfg.transport.start_timeout + cfg.timing.duration * 3 + 60.0
+    try:
+        with Launcher(config, out, overrides) as la:
+            la.start_all()
+            codes = la.wait(timeout=limit, should_stop=lambda: bool(interrupted))
+            if interrupted:
+                click.echo("launch: stopping the three nodes", err=True)
+                codes = la.stop(grace_s=15.0)
+            elif la.running():
+                click.echo(f"launch: nodes still running after {limit:.0f} s; stopping them", err=True)
+                codes = la.stop(grace_s=10.0)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    for n, c in codes.items():
+        click.echo(f"launch: {CLI_OF[n]:>7}: {describe_exit(c)}", err=True)
+    try:
+        metrics = report(out)
+    except OutputError as e:      # incomplete outputs: say so, keep the nodes' exit codes
+        click.echo(f"launch: no report: {e}", err=True)
+        metrics = None
+    if metrics is not None:
+        click.echo(f"{out}: {summary(metrics)}")
+    if interrupted:
+        sys.exit(128 + interrupted[0])
+    if any(c != 0 for c in codes.values()):
+        sys.exit(1)
+
+
+@click.command("report")
+@click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
+@user_errors
+def report_cmd(run_dir: Path) -> None:
+    """Merge the three nodes' outputs in RUN_DIR into metrics.json and figures."""
+    from dualtele.runtime.report import report, summary
+    metrics = report(run_dir)
+    click.echo(f"{run_dir}: {summary(metrics)}")
+
+
+def register(cli: click.Group) -> None:
+    cli.add_command(node)
+    cli.add_command(launch)
+    cli.add_command(report_cmd)

@@ -1,0 +1,147 @@
+"""Start the three node processes, stream their logs with a prefix, wait, report each exit.
+
+Each node is a fresh interpreter (`dualtele node ...`) in its own process
+group, so nothing is forked with an open Zenoh session and a stop reaches a node's whole
+group. `stop()` sends SIGINT (the nodes end their loop and write their outputs), then SIGKILL
+to whatever is still running after the grace period.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+def cli_command(python: str = sys.executable) -> list[str]:
+    """The `dualtele` command in a fresh interpreter (`-m dualtele.cli` would import the CLI
+    module twice: once as __main__, once by the subsystems that register commands)."""
+    return [python, "-c", "import sys; from dualtele.cli import main; sys.exit(main())"]
+
+
+CLI_OF = {"m1": "master1", "m2": "master2", "slave": "slave"}
+ORDER = ("slave", "m1", "m2")
+
+
+class Launcher:
+    def __init__(self, config: Path, out: Path, overrides: Sequence[str] = (), *,
+                 echo: Callable[[str], None] | None = None, python: str = sys.executable,
+                 wrap: dict[str, list[str]] | None = None, extra_args: Sequence[str] = (),
+                 env: dict[str, str] | None = None):
+        self.config, self.out = Path(config), Path(out)
+        self.overrides = list(overrides)
+        self.echo = echo or (lambda s: print(s, flush=True))
+        self.python = python
+        self.wrap = wrap or {}            # node -> command prefix (e.g. ["ip", "netns", "exec", "ns1"])
+        self.extra_args = list(extra_args)
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.lines: dict[str, list[str]] = {}
+        self._threads: list[threading.Thread] = []
+
+    def command(self, node: str) -> list[str]:
+        cmd = [*cli_command(self.python), "node", CLI_OF[node], str(self.config), "--out", str(self.out)]
+        for o in self.overrides:
+            cmd += ["--set", o]
+        return self.wrap.get(node, []) + cmd + self.extra_args
+
+    def start(self, node: str, overrides: Sequence[str] = ()) -> subprocess.Popen:
+        cmd = self.command(node) + [a for o in overrides for a in ("--set", o)]
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             text=True, bufsize=1, start_new_session=True, env=self.env)
+        self.procs[node] = p
+        self.lines[node] = []
+        t = threading.Thread(target=self._pump, args=(node, p), daemon=True)
+        t.start()
+        self._threads.append(t)
+        return p
+
+    def start_all(self, order: Sequence[str] = ORDER, gap_s: float = 0.0) -> None:
+        for i, n in enumerate(order):
+            if i and gap_s:
+                time.sleep(gap_s)
+            self.start(n)
+
+    def _pump(self, node: str, p: subprocess.Popen) -> None:
+        tag = f"[{CLI_OF[node]:>7}]"
+        for line in p.stdout:
+            line = line.rstrip("\n")
+            self.lines[node].append(line)
+            self.echo(f"{tag} {line}")
+
+    def running(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def wait(self, timeout: float | None = None, should_stop: Callable[[], bool] | None = None) -> dict[str, int | None]:
+        """Wait for every node (or the timeout, or should_stop()); return the exit codes so far."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.running():
+            if end is not None and time.monotonic() > end:
+                break
+            if should_stop is not None and should_stop():
+                break
+            time.sleep(0.05)
+        return self.codes()
+
+    def codes(self) -> dict[str, int | None]:
+        return {n: p.poll() for n, p in self.procs.items()}
+
+    def signal_all(self, sig: int) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+
+    def stop(self, grace_s: float = 10.0) -> dict[str, int | None]:
+        """SIGINT to every running node, SIGKILL after the grace period; reap everything."""
+        self.signal_all(signal.SIGINT)
+        end = time.monotonic() + grace_s
+        while self.running() and time.monotonic() < end:
+            time.sleep(0.05)
+        self.kill()
+        return self.codes()
+
+    def kill(self) -> None:
+        self.signal_all(signal.SIGKILL)
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+        for t in self._threads:
+            t.join(timeout=2)
+
+    def __enter__(self) -> "Launcher":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.running():
+            self.stop(grace_s=5.0)
+        else:
+            self.kill()     # reaps, joins the log threads
+
+
+def describe_exit(code: int | None) -> str:
+    if code is None:
+        return "still running (killed)"
+    if code == 0:
+        return "ok"
+    if code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    from dualtele.runtime.realtime import EXIT_MISMATCH, EXIT_PEER_TIMEOUT, EXIT_STOPPED
+    known = {2: "configuration or output error", EXIT_PEER_TIMEOUT: "peer wait timed out",
+             EXIT_STOPPED: "stopped early at a peer's request", EXIT_MISMATCH: "peer runs another experiment"}
+    if code in known:
+        return f"exit {code}: {known[code]}"
+    if code > 128:
+        try:
+            return f"exit {code}: stopped by {signal.Signals(code - 128).name}"
+        except ValueError:
+            pass
+    return f"exit {code}"

@@ -1,0 +1,103 @@
+"""Merge the three node processes' outputs into the run folder's `columns.json`,
+`metrics.json` (the lock-step runner's metrics plus timing statistics) and `figures/`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from dualtele.io.metrics import compute_metrics
+from dualtele.io.rundir import OutputError, write_json_atomic
+from dualtele.io.timeseries import read_timeseries
+from dualtele.messages.types import NODES
+
+
+def _read_plain_config(out: Path) -> dict:
+    # the dumped effective config, read as plain data: re-validating it would resolve CSV
+    # profile paths against the run folder
+    p = out / "config.yaml"
+    if not p.is_file():
+        raise OutputError(f"{out}: no config.yaml: not a run folder written by the nodes")
+    return yaml.safe_load(p.read_text()) or {}
+
+
+def report(out: Path) -> dict:
+    out = Path(out)
+    if not out.is_dir():
+        raise OutputError(f"{out}: no such run folder")
+    cfg = _read_plain_config(out)
+    missing = [f"{n}.{ext}" for n in NODES for ext in ("csv", "stats.json") if not (out / f"{n}.{ext}").is_file()]
+    if missing:
+        raise OutputError(f"{out}: missing node outputs: {', '.join(missing)} "
+                          f"(did all three nodes write into this folder?)")
+    stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES}
+    hashes = {s["config_hash"] for s in stats.values()}
+    if len(hashes) != 1:
+        which = ", ".join(f"{n}: {s['config_hash']}" for n, s in stats.items())
+        raise OutputError(f"{out}: the three nodes ran different configs ({which})")
+    data = {n: read_timeseries(out / f"{n}.csv") for n in NODES}
+    write_json_atomic(out / "columns.json", {n: stats[n]["columns"] for n in NODES})
+    diverged = next((stats[n]["diverged"] for n in NODES if stats[n].get("diverged")), None)
+    warmup = float(cfg.get("limits", {}).get("warmup", 1.0))
+    metrics = compute_metrics(data, warmup, hashes.pop(), diverged)
+    metrics["channels"] = {}
+    for n in NODES:
+        metrics["channels"].update(stats[n]["channels"])
+    nodes = {}
+    for n in NODES:
+        s = stats[n]
+        nodes[n] = {"ticks": s["ticks"], "ticks_planned": s["ticks_planned"], "t_end_s": s["t_end_s"],
+                    "exit": s.get("exit"), "stop": s.get("stop"), "start": s.get("start"),
+                    "bus": s.get("bus"), "peer_events": s.get("peer_events", []), **s["timing"]}
+    metrics["runner"] = {
+        "kind": "realtime",
+        "complete": all(s["ticks"] == s["ticks_planned"] for s in stats.values()) and diverged is None,
+        "nodes": nodes,
+    }
+    metrics["timing"] = {
+        n: {"period_error_p50_s": nodes[n]["period_error_s"].get("p50"),
+            "period_error_p99_s": nodes[n]["period_error_s"].get("p99"),
+            "period_error_max_s": nodes[n]["period_error_s"].get("max"),
+            "deadline_misses": nodes[n]["deadline_misses"]} for n in NODES}
+    if cfg.get("output", {}).get("figures", True):
+        from dualtele.io.figures import write_figures
+        d = cfg.get("delays", {})
+        write_figures(data, out / "figures", f"{cfg.get('name', 'experiment')}: alpha = {cfg.get('alpha')}, "
+                      f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s")
+    write_json_atomic(out / "metrics.json", metrics)   # last: marks the run complete
+    return metrics
+
+
+def summary(metrics: dict) -> str:
+    """A few lines for the terminal."""
+    def f(v, scale=1.0, fmt=".3g"):
+        return "n/a" if v is None else format(v * scale, fmt)
+    o = metrics["objectives"]
+    lines = [f"{'stable' if metrics['stable'] else 'UNSTABLE'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
+             f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {metrics['sliding']['max_abs_S']:.3g}"]
+    for n, t in metrics.get("timing", {}).items():
+        lines.append(f"  {n:5s} period error p50 {f(t['period_error_p50_s'], 1e3, '.3f')} ms, "
+                     f"p99 {f(t['period_error_p99_s'], 1e3, '.3f')} ms, max {f(t['period_error_max_s'], 1e3, '.2f')} ms, "
+                     f"deadline misses {t['deadline_misses']}")
+    for ch, c in sorted(metrics.get("channels", {}).items()):
+        if "mean" in c:
+            lines.append(f"  {ch:9s} delay mean {c['mean'] * 1e3:.2f} ms, p50 {c['p50'] * 1e3:.2f}, "
+                         f"p99 {c['p99'] * 1e3:.2f}, max {c['max'] * 1e3:.2f} (configured "
+                         f"{c.get('configured_s', float('nan')) * 1e3:.0f} ms), accepted {c['accepted']}/{c['received']}"
+                         + (f", drops {c['drops']}" if c.get("drops") else ""))
+        else:
+            lines.append(f"  {ch:9s} no messages")
+    return "\n".join(lines)
+
+
+def nrmse_between(a: np.ndarray, b: np.ndarray) -> float | None:
+    """RMS of |a - b| over the peak-to-peak range of b (largest axis range); (n, k) arrays."""
+    n = min(len(a), len(b))
+    a, b = a[:n], b[:n]
+    span = float(np.max(np.ptp(b, axis=0))) if n else 0.0
+    if span <= 0:
+        return None
+    return float(np.sqrt(np.mean(np.linalg.norm(a - b, axis=1) ** 2)) / span)
