@@ -1,0 +1,80 @@
+"""Sweeps: the --vary grammar, a tiny sweep end to end, and resuming an interrupted one."""
+
+import csv
+import json
+
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from dualtele.analysis.sweep import SweepError, parse_vary
+from dualtele.cli import cli
+
+
+def test_range_is_inclusive_and_clean():
+    a = parse_vary("d1=0:1:0.05")
+    assert a.key == "delays.d1" and a.label == "d1"
+    assert len(a.values) == 21 and a.values[0] == 0 and a.values[-1] == 1
+    assert a.values[3] == 0.15            # not 0.15000000000000002
+    assert parse_vary("env.K_e=5,50,150,500").values == (5, 50, 150, 500)
+    assert parse_vary("slave.feedforward=measured,model").values == ("measured", "model")
+    assert parse_vary("d3=0.1:0.3:0.1").values == (0.1, 0.2, 0.3)
+
+
+@pytest.mark.parametrize("bad", ["d1", "d1=", "d1=0:1", "d1=0:1:0", "d1=1:0:0.1", "d1=a:1:0.1", "d1=1,,2", "d1=1,1"])
+def test_bad_vary_is_refused(bad):
+    with pytest.raises(SweepError):
+        parse_vary(bad)
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_tiny_sweep_end_to_end_and_resume(tmp_path):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "timing": {"Ts": 0.01, "duration": 2.0}, "alpha": 0.5,
+        "env": {"M_e": 1.5, "B_e": 5, "K_e": 5},
+        "m1": {"force_source": "sensor", "operator": {"rest": {"x": {"kind": "step", "t0": 0.2, "after": 0.01}}}},
+        "m2": {"force_source": "sensor"}}))
+    out = tmp_path / "sw"
+    args = ["sweep", str(cfg), "--set", "limits.warmup=0.5", "--vary", "d1=0:0.2:0.2",
+            "--vary", "m1.operator.M_h=0.01,2", "--out", str(out), "--json", "--no-progress", "--analytic"]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output)
+    assert s["points"] == 4 and s["ran"] == 4 and s["failed"] == 0
+    got = rows(out / "sweep.csv")
+    assert len(got) == 4
+    assert (out / "map.png").stat().st_size > 1000
+    by = {(g["d1"], g["m1.operator.M_h"]): g for g in got}
+    # 2 kg hands on a soft environment: stable in simulation and analysis
+    assert by[("0", "2")]["stable"] == "True" and by[("0", "2")]["an_stable"] == "True"
+    # a 10 g hand: the master's reflected environment inertia dominates; the simulation diverges
+    assert by[("0.2", "0.01")]["stable"] == "False"
+    assert float(by[("0", "2")]["nrmse_x_s"]) < 1.0
+
+    # simulate an interruption: keep the header and one row, plus half of a line being written
+    lines = (out / "sweep.csv").read_text().splitlines(keepends=True)
+    (out / "sweep.csv").write_text(lines[0] + lines[1] + lines[2][: len(lines[2]) // 2])
+    r2 = CliRunner().invoke(cli, args)
+    assert r2.exit_code == 0, r2.output
+    s2 = json.loads(r2.output)
+    assert s2["ran"] == 3 and s2["skipped_already_done"] == 1
+    again = rows(out / "sweep.csv")
+    assert sorted((g["d1"], g["m1.operator.M_h"]) for g in again) == sorted(by)
+    assert again[0] == got[0]               # the finished point was not redone
+
+    # a third run has nothing to do
+    s3 = json.loads(CliRunner().invoke(cli, args).output)
+    assert s3["ran"] == 0 and s3["skipped_already_done"] == 4
+
+    # other keys into the same folder: refused with a message, exit 2
+    r4 = CliRunner().invoke(cli, ["sweep", str(cfg), "--vary", "d2=0,0.1", "--out", str(out), "--no-progress"])
+    assert r4.exit_code == 2 and "other columns" in r4.output
+    # a value the schema rejects: refused before anything runs
+    r5 = CliRunner().invoke(cli, ["sweep", str(cfg), "--vary", "env.K_e=-1,5", "--out", str(tmp_path / "x"),
+                                  "--no-progress"])
+    assert r5.exit_code == 2 and "K_e" in r5.output and not (tmp_path / "x" / "sweep.csv").exists()
