@@ -70,13 +70,21 @@ def validate(config: Path, overrides: tuple[str, ...]) -> None:
               help="run folder to write (time series, metrics.json, figures)")
 @click.option("--overwrite", is_flag=True, help="replace a run already in --out")
 @click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
+              help="Rerun logging (overrides rerun.mode; default off): save writes <out>/<node>.rrd")
 @user_errors
-def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no_progress: bool) -> None:
+def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no_progress: bool,
+        rerun_mode: str | None) -> None:
     """Run CONFIG in the deterministic single-process lock-step runner."""
     from dualtele.runtime.lockstep import run as run_lockstep
+    from dualtele.viz.rerun_log import make_logger
 
+    if rerun_mode:
+        overrides = (*overrides, f"rerun.mode={rerun_mode}")
     cfg = load(config, overrides)
-    result = run_lockstep(cfg, out_dir=out, overwrite=overwrite, progress=not no_progress)
+    logger = make_logger(cfg, out)
+    result = run_lockstep(cfg, out_dir=out, overwrite=overwrite, progress=not no_progress,
+                          observers=[logger] if logger is not None else ())
     m = result.metrics
     click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "

@@ -252,6 +252,24 @@ class Output(Strict):
     figures: bool = Q(True, "-", "write PNG figures")
 
 
+class RerunCfg(Strict):
+    """Live plots and recordings in Rerun (see docs/rerun.md). Every node logs under its own
+    entity path (`m1/...`, `m2/...`, `slave/...`); the nodes of one run share one recording id."""
+    mode: Literal["off", "save", "connect", "spawn"] = Q(
+        "off", "-", "off: no Rerun at all (the default: costs nothing, never opens a window); save: one "
+        "<node>.rrd per node in the run folder; connect: stream to a running viewer at `address`; "
+        "spawn: start a local viewer (needs a display) and stream to it")
+    address: str = Q("rerun+http://127.0.0.1:9876/proxy", "-", "connect: the viewer's gRPC address")
+    port: int = Q(9876, "-", "spawn: port of the viewer started", ge=1, le=65535)
+    rate: float = Q(0.0, "Hz", "log at most this many samples a second per signal (decimating the "
+                    "recorded rows); 0: every recorded row", ge=0)
+    flush_every: float = Q(0.25, "s", "rows are buffered and sent in batches covering this much experiment "
+                           "time per signal (live views lag by up to this much)", gt=0, le=10)
+    signals: Literal["plots", "all"] = Q(
+        "plots", "-", "plots: the signals of the paper-style views (positions, forces, S, delays, loop "
+        "period); all: every column of the node's time series as well")
+
+
 class Experiment(Strict):
     name: str = Q("experiment", "-", "a label")
 class NodeEndpoints(Strict):
@@ -294,6 +312,7 @@ class Transport(Strict):
     _base_dir: Path | None = PrivateAttr(None)
 
     transport: Transport = Field(default_factory=Transport)
+    rerun: RerunCfg = Field(default_factory=RerunCfg)
     @model_validator(mode="after")
     def _workspace(self) -> "Experiment":
         check_workspace(self)

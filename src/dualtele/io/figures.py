@@ -16,6 +16,11 @@ COLOURS = {
     "x_m1": "tab:blue", "x_m2": "tab:orange", "x_s": "tab:green", "x_sd": "black",
     "F_h1": "tab:blue", "F_h1_hat": "tab:cyan", "F_h2": "tab:orange", "F_h2_hat": "gold",
     "F_e": "tab:green", "F_e_hat": "lime", "S": "tab:red",
+    # desired forces (eqs. 7-9), per-channel delays and loop periods (Rerun views)
+    "F_hd1": "tab:purple", "F_hd2": "tab:brown", "F_ed": "tab:pink",
+    "m1->slave": "tab:blue", "m2->slave": "tab:orange", "slave->m1": "tab:green",
+    "slave->m2": "tab:olive", "m2->m1": "tab:purple", "m1->m2": "tab:brown",
+    "T_m1": "tab:blue", "T_m2": "tab:orange", "T_s": "tab:green",
 }
 
 

@@ -1,0 +1,395 @@
+"""Every Rerun call of dualtele lives here: the per-node logger (a runner observer), the
+paper-style blueprint, the modes (save / connect / spawn / off) and the recording id.
+
+The logger is an observer of a runner: `on_row(node, row, columns)` for each recorded row of a
+node, `close()` at the end. Rows are copied into a per-node buffer and sent with
+`send_columns` in batches: one call costs ~0.2 ms whatever its size, plus well under a
+microsecond per row, so per-row `log` calls (tens of µs each, per signal) would not fit a
+1 kHz loop. The sends are staggered: a node sends one signal's batch every few ticks instead
+of all signals at once, so no tick pays for more than one call.
+
+Entity paths: `<node>/<signal>/<axis>` for the node's vector columns (`m1/x/x`, `slave/S/y`),
+`<node>/<signal>` for scalar columns, `<node>/delay/<peer>` for the measured delay of the
+channel peer -> node and `<node>/timing/period` for the loop period. Timelines: `t`
+(experiment time) and `wall` (wall-clock time of the sample).
+
+`off` never imports Rerun: `make_logger` returns None and the runner loops without observers.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import secrets
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dualtele.config import ConfigError
+
+APP_ID = "dualtele"
+MODES = ("off", "save", "connect", "spawn")
+NODES = ("m1", "m2", "slave")
+NODE_TAG = {"m1": "m1", "m2": "m2", "slave": "s"}
+PEERS = {"m1": ("slave", "m2"), "m2": ("slave", "m1"), "slave": ("m1", "m2")}
+# the column holding the sequence number of the newest message accepted from each peer
+SEQ_COLUMN = {("m1", "slave"): "rx_seq_s", ("m1", "m2"): "rx_seq_o",
+              ("m2", "slave"): "rx_seq_s", ("m2", "m1"): "rx_seq_o",
+              ("slave", "m1"): "rx_seq_m1", ("slave", "m2"): "rx_seq_m2"}
+
+
+class RerunError(ConfigError):
+    """Rerun cannot be used as configured (e.g. `spawn` without a display); the message says why."""
+
+
+# ------------------------------------------------------------------ what is logged
+@dataclass(frozen=True)
+class Series:
+    path: str          # entity path
+    label: str         # legend name: the same in every view
+    colour: str | None  # key of dualtele.io.figures.COLOURS
+    column: int        # index into the node's row, or -1 - k for the k-th derived value
+
+
+def _plot_signals(node: str) -> list[tuple[str, str]]:
+    """(column signal, label) of the signals the paper-style views show."""
+    if node == "slave":
+        return [("x", "x_s"), ("x_sd", "x_sd"), ("F_e", "F_e"), ("F_e_hat", "F_e_hat"),
+                ("F_ed", "F_ed"), ("S", "S")]
+    i = node[1]
+    return [("x", f"x_m{i}"), ("F_h", f"F_h{i}"), ("F_h_hat", f"F_h{i}_hat"), ("r", f"F_hd{i}")]
+
+
+def _axis_suffixes(columns, name: str) -> list[tuple[str, int]]:
+    sl = columns.slices[name]
+    if isinstance(sl, int):
+        return [("", sl)]
+    return [(columns.names[j][len(name) + 1:], j) for j in range(sl.start, sl.stop)]
+
+
+def node_series(node: str, columns, signals: str = "plots") -> list[Series]:
+    """Every series a node logs, row-sourced first, then the derived delays and period."""
+    out: list[Series] = []
+    seen: set[str] = set()
+    for name, label in _plot_signals(node):
+        for sfx, j in _axis_suffixes(columns, name):
+            out.append(Series(f"{node}/{name}/{sfx}", label, label, j))
+        seen.add(name)
+    if signals == "all":
+        for name in columns.slices:
+            if name == "t" or name in seen:
+                continue
+            for sfx, j in _axis_suffixes(columns, name):
+                path = f"{node}/{name}/{sfx}" if sfx else f"{node}/{name}"
+                out.append(Series(path, f"{name}{'_' + sfx if sfx else ''} ({node})", None, j))
+    k = 0
+    for peer in PEERS[node]:
+        ch = f"{peer}->{node}"
+        out.append(Series(f"{node}/delay/{peer}", ch, ch, -1 - k))
+        k += 1
+    tag = f"T_{NODE_TAG[node]}"
+    out.append(Series(f"{node}/timing/period", tag, tag, -1 - k))
+    return out
+
+
+def derived_names(node: str) -> list[str]:
+    """Keys of the derived values, in order: `delay/<peer>`..., `period`."""
+    return [f"delay/{p}" for p in PEERS[node]] + ["period"]
+
+
+def decimation(rate: float, row_period: float) -> int:
+    """Keep every m-th recorded row so that at most `rate` samples a second are logged."""
+    if rate <= 0:
+        return 1
+    return max(1, int(math.ceil(1.0 / (rate * row_period) - 1e-9)))
+
+
+def recording_id(cfg, run_id: str | None = None) -> str:
+    """`<config hash>-<run id>`; the run id is the session id of a three-process run, or a
+    fresh time stamp plus random suffix for a lock-step run (so re-runs never merge)."""
+    if run_id is None:
+        run_id = time.strftime("%Y%m%dT%H%M%S") + "-" + secrets.token_hex(3)
+    return f"{cfg.hash()}-{run_id}"
+
+
+def has_display() -> bool:
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+# ------------------------------------------------------------------ blueprint
+def _rgb(colour: str | None):
+    if colour is None:
+        return None
+    from matplotlib.colors import to_rgb
+    return [int(round(255 * c)) for c in to_rgb(colour)]
+
+
+def blueprint():
+    """Laid out like the paper's Figs. 3-5: one column per task axis (positions, forces,
+    sliding variable), then the measured per-channel delays and the loop periods."""
+    import rerun.blueprint as rrb
+
+    def axis_column(ax: str):
+        return rrb.Vertical(
+            rrb.TimeSeriesView(name=f"positions {ax} [m]", origin="/",
+                               contents=[f"/m1/x/{ax}", f"/m2/x/{ax}", f"/slave/x/{ax}", f"/slave/x_sd/{ax}"]),
+            rrb.TimeSeriesView(name=f"forces {ax} [N]", origin="/",
+                               contents=[f"/m1/F_h/{ax}", f"/m1/F_h_hat/{ax}", f"/m2/F_h/{ax}",
+                                         f"/m2/F_h_hat/{ax}", f"/slave/F_e/{ax}", f"/slave/F_e_hat/{ax}",
+                                         f"/m1/r/{ax}", f"/m2/r/{ax}", f"/slave/F_ed/{ax}"]),
+            rrb.TimeSeriesView(name=f"sliding variable S {ax} [m/s]", origin="/", contents=[f"/slave/S/{ax}"]),
+            name=f"axis {ax}")
+
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(axis_column("x"), axis_column("y")),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(name="channel delays [s]", origin="/", contents=[f"/{n}/delay/**" for n in NODES]),
+                rrb.TimeSeriesView(name="loop period [s]", origin="/", contents=[f"/{n}/timing/period" for n in NODES])),
+            row_shares=[4, 1]),
+        collapse_panels=True)
+
+
+# ------------------------------------------------------------------ one node's stream
+class NodeLog:
+    """Buffer and staggered batch sender of one node's series into one RecordingStream."""
+
+    def __init__(self, rec, node: str, columns, series: list[Series], Ts: float, every: int,
+                 batch_rows: int, derive: str):
+        import rerun as rr
+        self.rr, self.rec, self.node = rr, rec, node
+        self.series = series
+        self.n_series = len(series)
+        self.every = every
+        self.Ts = Ts
+        self.derive = derive                                     # "rows" or "external"
+        row_src = [s.column for s in series if s.column >= 0]
+        self.idx = np.array(row_src, dtype=np.intp)
+        self.n_row = len(row_src)
+        self.dnames = derived_names(node)
+        self.n_derived = len(self.dnames)
+        self.t_col = columns.slices["t"]
+        self.seq_cols = [columns.slices[SEQ_COLUMN[(node, p)]] for p in PEERS[node]] \
+            if all(SEQ_COLUMN[(node, p)] in columns.slices for p in PEERS[node]) else None
+        self.external = np.full(self.n_derived, np.nan)
+        self.batch = max(1, batch_rows)
+        self.stride = max(1, self.batch // self.n_series)
+        self.cap = 2 * max(self.batch, self.n_series * self.stride) + 4
+        self.buf = np.empty((self.n_series, self.cap))
+        self.t_ns = np.empty(self.cap, dtype=np.int64)
+        self.wall_ns = np.empty(self.cap, dtype=np.int64)
+        self.base = 0                 # absolute row index of buf[:, 0]
+        self.n = 0                    # absolute rows buffered so far
+        self.sent = [0] * self.n_series
+        self.next = 0                 # round-robin pointer
+        self.since = 0                # rows since the last send
+        self.count = 0                # rows offered (before decimation)
+        self.rows_logged = 0
+        self._last_t = None
+        self._last_wall = None
+        for s in series:
+            col = _rgb(_colour(s.colour))
+            kw = {"names": s.label}
+            if col is not None:
+                kw["colors"] = [col]
+            rec.log(s.path, rr.SeriesLines(**kw), static=True)
+
+    # -- per recorded row
+    def on_row(self, row: np.ndarray) -> None:
+        c = self.count
+        self.count = c + 1
+        if c % self.every:
+            return
+        wall = time.time_ns()
+        if self.n - self.base == self.cap:
+            self._compact()
+        j = self.n - self.base
+        t = float(row[self.t_col])
+        self.t_ns[j] = int(round(t * 1e9))
+        self.wall_ns[j] = wall
+        b = self.buf
+        b[: self.n_row, j] = row[self.idx]
+        if self.derive == "rows":
+            d = b[self.n_row:, j]
+            if self.seq_cols is not None:
+                for k, col in enumerate(self.seq_cols):
+                    seq = row[col]
+                    # lock-step: a node's message number s is sent at t = (s - 1) Ts, so the
+                    # age of the newest accepted one is the channel's send-to-release delay
+                    d[k] = t - (seq - 1.0) * self.Ts if seq > 0 else np.nan
+            else:
+                d[: self.n_derived - 1] = np.nan
+            if self._last_wall is not None and t > self._last_t:
+                ticks = max(1.0, round((t - self._last_t) / self.Ts))
+                d[-1] = (wall - self._last_wall) * 1e-9 / ticks
+            else:
+                d[-1] = np.nan
+            self._last_t, self._last_wall = t, wall
+        else:
+            b[self.n_row:, j] = self.external
+        self.n += 1
+        self.rows_logged += 1
+        self.since += 1
+        if self.since >= self.stride:
+            self.since = 0
+            self._send(self.next)
+            self.next = (self.next + 1) % self.n_series
+
+    def set_external(self, values: dict) -> None:
+        for k, name in enumerate(self.dnames):
+            v = values.get(name)
+            if v is not None:
+                self.external[k] = v
+
+    # -- sending
+    def _send(self, i: int) -> None:
+        a, b = self.sent[i] - self.base, self.n - self.base
+        if b <= a:
+            return
+        rr = self.rr
+        self.rec.send_columns(
+            self.series[i].path,
+            indexes=[rr.TimeColumn("t", duration=self.t_ns[a:b].view("timedelta64[ns]")),
+                     rr.TimeColumn("wall", timestamp=self.wall_ns[a:b].view("datetime64[ns]"))],
+            columns=rr.Scalars.columns(scalars=self.buf[i, a:b]))
+        self.sent[i] = self.n
+
+    def _compact(self) -> None:
+        # free at least half the buffer: send the series furthest behind until they are past it
+        half = self.base + self.cap // 2
+        for i in sorted(range(self.n_series), key=lambda i: self.sent[i]):
+            if self.sent[i] < half:
+                self._send(i)
+        lo = min(self.sent)
+        k = lo - self.base
+        m = self.n - lo
+        self.buf[:, :m] = self.buf[:, k:k + m]
+        self.t_ns[:m] = self.t_ns[k:k + m]
+        self.wall_ns[:m] = self.wall_ns[k:k + m]
+        self.base = lo
+
+    def close(self) -> None:
+        for i in range(self.n_series):
+            self._send(i)
+
+
+def _colour(key: str | None) -> str | None:
+    if key is None:
+        return None
+    from dualtele.io.figures import COLOURS
+    return COLOURS.get(key)
+
+
+# ------------------------------------------------------------------ the observer
+class RerunLogger:
+    """Runner observer streaming the given nodes into one recording (one stream per node).
+
+    mode: save (run_dir/<node>.rrd), connect (to `address`), spawn (starts a viewer).
+    derive: "rows" (lock-step: delays from the rows' sequence numbers, loop period from the wall
+    clock between rows) or "external" (the runtime reports them through `on_timing`).
+    """
+
+    def __init__(self, cfg, mode: str, run_dir: Path | None = None, rec_id: str | None = None,
+                 nodes=NODES, derive: str = "rows", row_period: float | None = None,
+                 blueprint_node: str | None = "slave"):
+        if mode not in ("save", "connect", "spawn"):
+            raise ValueError(f"RerunLogger mode {mode!r}")
+        if mode == "save" and run_dir is None:
+            raise RerunError("rerun mode 'save' needs a run folder")
+        if mode == "spawn" and not has_display():
+            raise RerunError("rerun mode 'spawn' needs a display (none found: DISPLAY/WAYLAND_DISPLAY unset); "
+                             "use --rerun save (then `dualtele view DIR` elsewhere) or --rerun connect")
+        import rerun  # noqa: F401  (fail early if the SDK is broken)
+        self.cfg = cfg
+        self.rc = cfg.rerun
+        self.mode = mode
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.recording_id = rec_id or recording_id(cfg)
+        self.nodes = tuple(nodes)
+        self.derive = derive
+        self.blueprint_node = blueprint_node
+        self.row_period = row_period if row_period is not None else cfg.timing.Ts * cfg.output.decimate
+        self.every = decimation(self.rc.rate, self.row_period)
+        self.logs: dict[str, NodeLog] = {}
+        self.recs: dict = {}
+        self._spawned = False
+        self._closed = False
+        self.send_s = 0.0        # time spent in on_row (for the benchmarks)
+
+    def _stream(self, node: str):
+        import rerun as rr
+        rec = rr.RecordingStream(APP_ID, recording_id=self.recording_id)
+        bp = blueprint() if node == self.blueprint_node else None
+        if self.mode == "save":
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            rec.save(self.run_dir / f"{node}.rrd", default_blueprint=bp)
+        elif self.mode == "connect":
+            rec.connect_grpc(self.rc.address, default_blueprint=bp)
+        else:
+            if not self._spawned:
+                rec.spawn(port=self.rc.port, default_blueprint=bp)
+                self._spawned = True
+            else:
+                rec.connect_grpc(f"rerun+http://127.0.0.1:{self.rc.port}/proxy", default_blueprint=bp)
+        return rec
+
+    def prepare(self, node: str, columns) -> None:
+        """Open the node's stream and send its static styles (else done at its first row)."""
+        if node in self.logs:
+            return
+        rec = self._stream(node)
+        self.recs[node] = rec
+        logged_rate = 1.0 / (self.row_period * self.every)
+        batch = max(1, int(round(self.rc.flush_every * logged_rate)))
+        self.logs[node] = NodeLog(rec, node, columns, node_series(node, columns, self.rc.signals),
+                                  self.cfg.timing.Ts, self.every, batch, self.derive)
+
+    def on_row(self, node: str, row: np.ndarray, columns) -> None:
+        log = self.logs.get(node)
+        if log is None:
+            if node not in self.nodes:
+                return
+            self.prepare(node, columns)
+            log = self.logs[node]
+        t0 = time.perf_counter()
+        log.on_row(row)
+        self.send_s += time.perf_counter() - t0
+
+    def on_timing(self, node: str, values: dict) -> None:
+        """Measured timing of a node's latest tick: `delay/<peer>` [s], `period` [s]."""
+        log = self.logs.get(node)
+        if log is not None:
+            log.set_external(values)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        t0 = time.perf_counter()
+        for log in self.logs.values():
+            log.close()
+        for rec in self.recs.values():
+            rec.flush()
+            rec.disconnect()
+        self.send_s += time.perf_counter() - t0
+
+    @property
+    def rows_logged(self) -> dict[str, int]:
+        return {n: lg.rows_logged for n, lg in self.logs.items()}
+
+
+def make_logger(cfg, run_dir: Path | None = None, mode: str | None = None, rec_id: str | None = None,
+                nodes=NODES, derive: str = "rows", row_period: float | None = None,
+                blueprint_node: str | None = "slave") -> RerunLogger | None:
+    """The configured logger, or None for `off` (nothing imported, nothing buffered)."""
+    mode = mode or cfg.rerun.mode
+    if mode not in MODES:
+        raise RerunError(f"unknown rerun mode {mode!r} (one of {', '.join(MODES)})")
+    if mode == "off":
+        return None
+    return RerunLogger(cfg, mode, run_dir, rec_id, nodes, derive, row_period, blueprint_node)

@@ -1,0 +1,242 @@
+"""Rerun logging: the saved .rrd files, read back with Rerun's own Python API, hold every node's
+signals (the right entity paths, the right number of samples given the decimation, the values
+of the node's time-series file) under one shared recording id; `off` writes and imports nothing.
+
+Rerun stores scalars as float64 and the time line `t` as integer nanoseconds, so values are
+compared exactly with the in-memory rows; against the CSV files the tolerance is the CSV's
+10 significant digits (`%.10g`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dualtele.config import build_config
+from dualtele.io.timeseries import read_timeseries
+from dualtele.nodes.master import MASTER_COLUMNS
+from dualtele.nodes.slave import SLAVE_COLUMNS
+from dualtele.runtime.lockstep import run as run_lockstep
+from dualtele.viz.rerun_log import (APP_ID, NODES, PEERS, RerunError, decimation, make_logger,
+                                    node_series)
+
+COLUMNS = {"m1": MASTER_COLUMNS, "m2": MASTER_COLUMNS, "slave": SLAVE_COLUMNS}
+CSV_RTOL = 1e-9      # %.10g in the CSV files
+
+
+# ---------------------------------------------------------------- reading .rrd back
+def read_rrd(path: Path) -> tuple[list, list, dict]:
+    """(recording stores, blueprint stores, entity -> {"t": ns, "wall": ns, "v": values})."""
+    from rerun.chunk import RrdReader
+    r = RrdReader(str(path))
+    recs, bps = r.recordings(), r.blueprints()
+    parts: dict[str, list] = {}
+    for ch in r.stream():
+        b = ch.to_record_batch()
+        names = b.schema.names
+        if "Scalars:scalars" not in names:
+            continue
+        vals = b.column("Scalars:scalars")
+        assert all(len(x) == 1 for x in vals.to_pylist()), "one scalar per row"
+        parts.setdefault(str(ch.entity_path).lstrip("/"), []).append((
+            b.column("t").cast("int64").to_numpy(),
+            b.column("wall").cast("int64").to_numpy(),
+            vals.flatten().to_numpy(zero_copy_only=False)))
+    out = {}
+    for ent, ps in parts.items():
+        t = np.concatenate([p[0] for p in ps])
+        order = np.argsort(t, kind="stable")
+        out[ent] = {"t": t[order], "wall": np.concatenate([p[1] for p in ps])[order],
+                    "v": np.concatenate([p[2] for p in ps])[order]}
+    return recs, bps, out
+
+
+def column_of(node: str, entity: str) -> str | None:
+    """The CSV column an entity path mirrors (None for the derived delays and period)."""
+    parts = entity.split("/")
+    assert parts[0] == node
+    if parts[1] in ("delay", "timing"):
+        return None
+    return parts[1] if len(parts) == 2 else f"{parts[1]}_{parts[2]}"
+
+
+def short_cfg(**rerun):
+    return build_config({
+        "name": "rerun-test",
+        "timing": {"Ts": 0.001, "duration": 1.0},
+        "delays": {"d1": 0.05, "d2": 0.02, "d3": 0.01},
+        "m1": {"operator": {"force": {"x": {"kind": "step", "t0": 0.1, "after": 2.0}}}},
+        "m2": {"operator": {"force": {"y": {"kind": "sine", "amplitude": 1.0, "freq": 2.0}}}},
+        "output": {"figures": False},
+        "rerun": rerun,
+    })
+
+
+def check_run_folder(out: Path, every: int, signals: str, data: dict | None = None,
+                     channels: dict | None = None) -> str:
+    """Assert the three .rrd files against the CSVs; return the shared recording id."""
+    rec_ids = set()
+    for node in NODES:
+        recs, bps, ents = read_rrd(out / f"{node}.rrd")
+        assert len(recs) == 1 and recs[0].application_id == APP_ID
+        rec_ids.add(recs[0].recording_id)
+        assert len(bps) == (1 if node == "slave" else 0), "the blueprint is sent once, by the slave"
+        csv = read_timeseries(out / f"{node}.csv")
+        n_rows = len(csv["t"])
+        n_expected = math.ceil(n_rows / every)
+        expected = {s.path for s in node_series(node, COLUMNS[node], signals)}
+        assert set(ents) == expected, set(ents) ^ expected
+        t_ref = np.round(csv["t"][::every] * 1e9).astype(np.int64)
+        for ent, d in ents.items():
+            assert len(d["v"]) == n_expected, (ent, len(d["v"]), n_expected)
+            np.testing.assert_array_equal(d["t"], t_ref, err_msg=ent)
+            assert np.all(np.diff(d["wall"]) >= 0)
+            col = column_of(node, ent)
+            if col is None:
+                continue
+            ref = csv[col][::every]
+            np.testing.assert_allclose(d["v"], ref, rtol=CSV_RTOL, atol=1e-300, err_msg=ent)
+            if data is not None:
+                np.testing.assert_array_equal(d["v"], data[node][col][::every], err_msg=ent)
+        # measured delays: the newest accepted message's send-to-release delay
+        for peer in PEERS[node]:
+            dl = ents[f"{node}/delay/{peer}"]["v"]
+            got = dl[np.isfinite(dl)]
+            assert got.size > 0.8 * n_expected
+            if channels is not None:
+                st = channels[f"{peer}->{node}"]
+                np.testing.assert_allclose(got, st["p50"], rtol=0, atol=1e-12)
+                assert st["max"] == pytest.approx(st["p50"], abs=1e-12)
+        period = ents[f"{node}/timing/period"]["v"]
+        assert np.isnan(period[0]) and np.all(period[1:] > 0)
+    assert len(rec_ids) == 1, rec_ids
+    return rec_ids.pop()
+
+
+# ---------------------------------------------------------------- lock-step
+def test_lockstep_save_decimated(tmp_path):
+    cfg = short_cfg(mode="save", rate=250.0)
+    every = decimation(250.0, cfg.timing.Ts)
+    assert every == 4
+    logger = make_logger(cfg, tmp_path)
+    res = run_lockstep(cfg, tmp_path, observers=[logger])
+    assert logger.rows_logged == {n: 251 for n in NODES}
+    rid = check_run_folder(tmp_path, every, "plots", res.data, res.metrics["channels"])
+    assert rid == logger.recording_id and rid.startswith(cfg.hash())
+
+
+def test_lockstep_save_all_signals_with_output_decimation(tmp_path):
+    # rows recorded every 2nd tick; rate 0: every recorded row; every column logged
+    cfg = short_cfg(mode="save", signals="all", flush_every=0.05)
+    cfg = cfg.model_copy(update={"output": cfg.output.model_copy(update={"decimate": 2}),
+                                 "timing": cfg.timing.model_copy(update={"duration": 0.4})})
+    logger = make_logger(cfg, tmp_path)
+    res = run_lockstep(cfg, tmp_path, observers=[logger])
+    check_run_folder(tmp_path, 1, "all", res.data)
+    # every CSV column but t has its entity
+    _, _, ents = read_rrd(tmp_path / "slave.rrd")
+    mirrored = {column_of("slave", e) for e in ents} - {None}
+    assert mirrored == set(SLAVE_COLUMNS.names) - {"t"}
+
+
+def test_two_runs_get_distinct_recording_ids(tmp_path):
+    cfg = short_cfg(mode="save")
+    a, b = make_logger(cfg, tmp_path / "a"), make_logger(cfg, tmp_path / "b")
+    assert a.recording_id != b.recording_id
+
+
+def test_stagger_sends_at_most_one_signal_per_row(tmp_path, monkeypatch):
+    """No row pays for more than one send_columns call (the batching that keeps 1 kHz)."""
+    from dualtele.viz import rerun_log
+    cfg = short_cfg(mode="save")
+    logger = make_logger(cfg, tmp_path)
+    calls = []
+    orig = rerun_log.NodeLog._send
+
+    def counting(self, i):
+        calls.append(self.rows_logged)
+        return orig(self, i)
+
+    monkeypatch.setattr(rerun_log.NodeLog, "_send", counting)
+    logger.prepare("slave", SLAVE_COLUMNS)
+    row = np.zeros(len(SLAVE_COLUMNS))
+    before = 0
+    for k in range(3000):
+        row[SLAVE_COLUMNS.slices["t"]] = k * cfg.timing.Ts
+        logger.on_row("slave", row, SLAVE_COLUMNS)
+        assert len(calls) - before <= 1
+        before = len(calls)
+    n_series = len(logger.logs["slave"].series)
+    # batches of flush_every = 0.25 s at 1 kHz: each signal is sent about 3000 / 250 times
+    assert 11 * n_series <= len(calls) <= 13 * n_series
+    logger.close()
+    _, _, ents = read_rrd(tmp_path / "slave.rrd")
+    assert all(len(d["v"]) == 3000 for d in ents.values())
+
+
+# ---------------------------------------------------------------- off
+def test_off_writes_nothing_and_imports_nothing(tmp_path):
+    code = f"""
+import sys
+from pathlib import Path
+from dualtele.config import build_config
+from dualtele.runtime.lockstep import run
+from dualtele.viz.rerun_log import make_logger
+import dualtele.cli
+cfg = build_config({{"timing": {{"duration": 0.2}}, "output": {{"figures": False}}}})
+assert cfg.rerun.mode == "off"
+assert make_logger(cfg, Path({str(tmp_path)!r})) is None
+run(cfg, Path({str(tmp_path)!r}))
+assert "rerun" not in sys.modules, "mode off imported rerun"
+print("ok")
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    assert (tmp_path / "metrics.json").exists()
+    assert not list(tmp_path.glob("*.rrd"))
+
+
+def test_spawn_without_display_is_a_user_error(monkeypatch, tmp_path):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sys.platform.startswith("linux"):
+        with pytest.raises(RerunError, match="display"):
+            make_logger(short_cfg(mode="spawn"), tmp_path)
+
+
+# ---------------------------------------------------------------- CLI
+def _cli(*args, timeout=300):
+    exe = Path(sys.executable).parent / "dualtele"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "dualtele.cli"]
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_cli_run_save_then_view(tmp_path):
+    cfgfile = tmp_path / "exp.yaml"
+    cfgfile.write_text("timing: {Ts: 0.002, duration: 0.5}\ndelays: {d1: 0.01, d2: 0.01, d3: 0.0}\n"
+                       "output: {figures: false}\n")
+    out = tmp_path / "run"
+    r = _cli("run", str(cfgfile), "--out", str(out), "--rerun", "save", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.glob("*.rrd")) == ["m1.rrd", "m2.rrd", "slave.rrd"]
+    assert "mode: save" in (out / "config.yaml").read_text()
+    check_run_folder(out, 1, "plots")
+    r = _cli("view", str(out), "--print-command")
+    assert r.returncode == 0, r.stderr
+    assert all(str(out / f"{n}.rrd") in r.stdout for n in NODES)
+    r = _cli("view", str(out))                      # no display: refuses, never opens a window
+    assert r.returncode == 2 and "--web" in r.stderr
+    r = _cli("view", str(tmp_path))
+    assert r.returncode == 2 and "no Rerun recordings" in r.stderr
+    r = _cli("run", str(cfgfile), "--out", str(tmp_path / "r2"), "--rerun", "spawn")
+    assert r.returncode == 2 and "display" in r.stderr
+    assert not (tmp_path / "r2").exists()
+    json.loads((out / "metrics.json").read_text())
