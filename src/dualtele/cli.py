@@ -119,7 +119,7 @@ def _register() -> None:
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as e:
-            if e.name != mod:
+            if e.name is None or not mod.startswith(e.name):
                 raise
             continue
         m.register(cli)

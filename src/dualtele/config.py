@@ -17,7 +17,8 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, StrictFloat, ValidationError, field_validator,
+                      model_validator)
 
 
 class ConfigError(Exception):
@@ -33,7 +34,8 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
-Vec2 = Annotated[tuple[float, float], Field(description="[x, y]")]
+# YAML gives lists: a pair accepts a 2-list, each element still strictly a number
+Vec2 = Annotated[tuple[StrictFloat, StrictFloat], Field(strict=False, description="[x, y]")]
 
 
 # ---------------------------------------------------------------- signal profiles
@@ -63,7 +65,7 @@ class Sine(Strict):
 
 class Waypoints(Strict):
     kind: Literal["waypoints"]
-    points: list[tuple[float, float]] = Q(..., "[s, unit of the signal]",
+    points: list[Vec2] = Q(..., "[s, unit of the signal]",
                                           "(time, value) pairs; linear in between, held at the ends",
                                           min_length=1)
 
@@ -169,7 +171,8 @@ class SensorNoise(Strict):
     position: float = Q(0.0, "m", "std of white noise on measured positions", ge=0)
     velocity: float = Q(0.0, "m/s", "std of white noise on measured velocities", ge=0)
     force: float = Q(0.0, "N", "std of white noise on the force sensor", ge=0)
-    acc_cutoff: float = Q(30.0, "Hz", "first-order low-pass on the finite-difference acceleration", gt=0)
+    acc_cutoff: float = Q(3.0, "Hz", "first-order low-pass on the finite-difference acceleration the slave "
+                          "feeds forward (it bounds the inertial loop's bandwidth: docs/control.md)", gt=0)
 
 
 class ObserverCfg(Strict):
@@ -179,7 +182,7 @@ class ObserverCfg(Strict):
     tick, so one setting serves every sample rate); r_* are per-sample variances."""
     q_x: float = Q(1e-10, "m^2/s", "process noise variance on x", ge=0)
     q_v: float = Q(1e-6, "(m/s)^2/s", "process noise variance on xd", ge=0)
-    q_dF: float = Q(1e2, "(N/s)^2/s", "process noise variance on dF/dt (the force's random-walk slope)", gt=0)
+    q_dF: float = Q(3.0, "(N/s)^2/s", "process noise variance on dF/dt (the force's random-walk slope)", gt=0)
     q_F: float = Q(1e-4, "N^2/s", "process noise variance on F", ge=0)
     r_x: float = Q(1e-8, "m^2", "measurement noise variance of x", gt=0)
     r_v: float = Q(1e-6, "(m/s)^2", "measurement noise variance of xd", gt=0)
@@ -242,8 +245,10 @@ class Environment(Strict):
 
 class Limits(Strict):
     """Bounds that declare a run unstable (and stop it early)."""
-    position: float = Q(1.0, "m", "|x| of any robot beyond this: diverged", gt=0)
-    force: float = Q(1e4, "N", "|F| of any force beyond this: diverged", gt=0)
+    position: float = Q(0.25, "m", "|x| of any robot (from home) beyond this: diverged", gt=0)
+    force: float = Q(200.0, "N", "|F_h|, |F_e| or an estimate of them beyond this: diverged", gt=0)
+    saturation: float = Q(0.2, "-", "fraction of ticks after warm-up with a saturated command beyond which "
+                          "a run counts as unstable (the controller is no longer in its linear regime)", ge=0, le=1)
     warmup: float = Q(1.0, "s", "metrics ignore the first `warmup` seconds", ge=0)
 
 
@@ -252,26 +257,6 @@ class Output(Strict):
     figures: bool = Q(True, "-", "write PNG figures")
 
 
-class RerunCfg(Strict):
-    """Live plots and recordings in Rerun (see docs/rerun.md). Every node logs under its own
-    entity path (`m1/...`, `m2/...`, `slave/...`); the nodes of one run share one recording id."""
-    mode: Literal["off", "save", "connect", "spawn"] = Q(
-        "off", "-", "off: no Rerun at all (the default: costs nothing, never opens a window); save: one "
-        "<node>.rrd per node in the run folder; connect: stream to a running viewer at `address`; "
-        "spawn: start a local viewer (needs a display) and stream to it")
-    address: str = Q("rerun+http://127.0.0.1:9876/proxy", "-", "connect: the viewer's gRPC address")
-    port: int = Q(9876, "-", "spawn: port of the viewer started", ge=1, le=65535)
-    rate: float = Q(0.0, "Hz", "log at most this many samples a second per signal (decimating the "
-                    "recorded rows); 0: every recorded row", ge=0)
-    flush_every: float = Q(0.25, "s", "rows are buffered and sent in batches covering this much experiment "
-                           "time per signal (live views lag by up to this much)", gt=0, le=10)
-    signals: Literal["plots", "all"] = Q(
-        "plots", "-", "plots: the signals of the paper-style views (positions, forces, S, delays, loop "
-        "period); all: every column of the node's time series as well")
-
-
-class Experiment(Strict):
-    name: str = Q("experiment", "-", "a label")
 class NodeEndpoints(Strict):
     """Zenoh listen endpoints per node; None: derived (`tcp/<host>:<base_port + index>`)."""
     m1: list[str] | None = Q(None, "-", "master 1's listen endpoints, e.g. [tcp/10.0.0.1:7461]")
@@ -299,6 +284,26 @@ class Transport(Strict):
     express: bool = Q(False, "-", "Zenoh express (no batching) for the state stream")
 
 
+class RerunCfg(Strict):
+    """Live plots and recordings in Rerun (see docs/rerun.md). Every node logs under its own
+    entity path (`m1/...`, `m2/...`, `slave/...`); the nodes of one run share one recording id."""
+    mode: Literal["off", "save", "connect", "spawn"] = Q(
+        "off", "-", "off: no Rerun at all (the default: costs nothing, never opens a window); save: one "
+        "<node>.rrd per node in the run folder; connect: stream to a running viewer at `address`; "
+        "spawn: start a local viewer (needs a display) and stream to it")
+    address: str = Q("rerun+http://127.0.0.1:9876/proxy", "-", "connect: the viewer's gRPC address")
+    port: int = Q(9876, "-", "spawn: port of the viewer started", ge=1, le=65535)
+    rate: float = Q(0.0, "Hz", "log at most this many samples a second per signal (decimating the "
+                    "recorded rows); 0: every recorded row", ge=0)
+    flush_every: float = Q(0.25, "s", "rows are buffered and sent in batches covering this much experiment "
+                           "time per signal (live views lag by up to this much)", gt=0, le=10)
+    signals: Literal["plots", "all"] = Q(
+        "plots", "-", "plots: the signals of the paper-style views (positions, forces, S, delays, loop "
+        "period); all: every column of the node's time series as well")
+
+
+class Experiment(Strict):
+    name: str = Q("experiment", "-", "a label")
     description: str = Q("", "-", "free text")
     timing: Timing = Field(default_factory=Timing)
     alpha: float = Q(0.5, "-", "dominance factor: authority of operator 1", ge=0, le=1)
@@ -309,10 +314,10 @@ class Transport(Strict):
     env: Environment = Field(default_factory=Environment)
     limits: Limits = Field(default_factory=Limits)
     output: Output = Field(default_factory=Output)
-    _base_dir: Path | None = PrivateAttr(None)
-
     transport: Transport = Field(default_factory=Transport)
     rerun: RerunCfg = Field(default_factory=RerunCfg)
+    _base_dir: Path | None = PrivateAttr(None)
+
     @model_validator(mode="after")
     def _workspace(self) -> "Experiment":
         check_workspace(self)
@@ -383,6 +388,24 @@ def _fmt_validation(e: ValidationError, source: str) -> str:
     return f"{source}: invalid configuration:\n" + "\n".join(lines)
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1's float rule misses `1e4`, `1.0e-5` without a sign, ...: accept them as numbers."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    __import__("re").compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", __import__("re").X),
+    list("-+0123456789."))
+
+
+def yaml_load(text: str) -> Any:
+    return yaml.load(text, Loader=_Loader)
+
+
 def parse_override(item: str) -> tuple[str, Any]:
     if "=" not in item:
         raise ConfigError(f"--set {item!r}: expected dotted.key=value")
@@ -391,7 +414,7 @@ def parse_override(item: str) -> tuple[str, Any]:
     if not key:
         raise ConfigError(f"--set {item!r}: empty key")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = yaml_load(raw) if raw.strip() else None
     except yaml.YAMLError as e:
         raise ConfigError(f"--set {item!r}: value is not valid YAML: {e}") from None
     return key, value
@@ -420,7 +443,7 @@ def read_yaml(path: Path) -> dict:
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"{path}: cannot read: {e}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml_load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -58,17 +58,16 @@ class ArmModel:
         return self.data.oMf[self.tip].translation[:2].copy()
 
     def terms(self, q: np.ndarray, qd: np.ndarray) -> Terms:
-        m, d = self.model, self.data
-        pin.computeAllTerms(m, d, q, qd)
-        M = d.M.copy()                     # includes model.armature (rotor inertias)
-        h = d.nle.copy()
-        pin.updateFramePlacement(m, d, self.tip)
-        J = pin.getFrameJacobian(m, d, self.tip, pin.LOCAL_WORLD_ALIGNED)[:2].copy()
-        x = d.oMf[self.tip].translation[:2] - self.tip_home
-        xd = J @ qd
-        pin.forwardKinematics(m, d, q, qd, self._zero)
-        Jdqd = pin.getFrameClassicalAcceleration(m, d, self.tip, pin.LOCAL_WORLD_ALIGNED).linear[:2].copy()
-        return Terms(x, xd, J, Jdqd, M, h)
+        m, d, tip = self.model, self.data, self.tip
+        pin.forwardKinematics(m, d, q, qd, self._zero)      # placements, velocities, a = Jdot qd
+        pin.computeJointJacobians(m, d, q)
+        pin.crba(m, d, q)                                    # includes model.armature (rotors)
+        pin.nonLinearEffects(m, d, q, qd)
+        pin.updateFramePlacement(m, d, tip)
+        J = pin.getFrameJacobian(m, d, tip, pin.LOCAL_WORLD_ALIGNED)[:2].copy()
+        Jdqd = pin.getFrameClassicalAcceleration(m, d, tip, pin.LOCAL_WORLD_ALIGNED).linear[:2].copy()
+        x = d.oMf[tip].translation[:2] - self.tip_home
+        return Terms(x, J @ qd, J, Jdqd, d.M.copy(), d.nle.copy())
 
     def task_inertia(self, q: np.ndarray) -> np.ndarray:
         """Lambda = (J M^-1 J^T)^-1: the arm's apparent mass at the tip."""

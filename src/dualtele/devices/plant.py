@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dualtele.devices.arm import ArmModel, inv2
+from dualtele.devices.arm import ArmModel, Terms, inv2
 
 
 @dataclass(frozen=True, slots=True)
@@ -23,14 +23,16 @@ class PlantState:
     f_tip: np.ndarray    # force the load put on the tip in the last substep (what a tip sensor reads)
 
 
-def plant_step(arm: ArmModel, s: PlantState, task_force: np.ndarray | None, tau_joint: np.ndarray | None,
-               load, rest, exo, dt: float, substeps: int) -> PlantState:
-    """Advance by dt. The actuator command is a tip force (mapped by J^T) or joint torques."""
+def plant_step(arm: ArmModel, s: PlantState, t: Terms, task_force: np.ndarray | None,
+               tau_joint: np.ndarray | None, load, rest, exo, dt: float,
+               substeps: int) -> tuple[PlantState, Terms]:
+    """Advance by dt from state `s` whose terms are `t`; returns the new state and its terms.
+
+    The actuator command is a tip force (mapped by J^T at every substep) or joint torques."""
     h_dt = dt / substeps
     q, qd = s.q, s.qd
     xdd, f_tip = s.xdd, s.f_tip
     for _ in range(substeps):
-        t = arm.terms(q, qd)
         f, Ml = load.force(t.x, t.xd, rest, exo)
         JT = t.J.T
         tau = JT @ task_force if task_force is not None else tau_joint
@@ -40,4 +42,5 @@ def plant_step(arm: ArmModel, s: PlantState, task_force: np.ndarray | None, tau_
         f_tip = f - Ml @ xdd
         qd = qd + h_dt * qdd
         q = q + h_dt * qd
-    return PlantState(q, qd, xdd, f_tip)
+        t = arm.terms(q, qd)
+    return PlantState(q, qd, xdd, f_tip), t

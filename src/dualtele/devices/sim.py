@@ -28,11 +28,11 @@ class _SimArm:
         self.rng = rng
         z = np.zeros(2)
         self.state = PlantState(self.arm.q_home.copy(), z.copy(), z.copy(), z.copy())
+        self.terms = self.arm.terms(self.state.q, self.state.qd)   # kept at the current state
         self.k = 0
 
     def _obs(self, force: np.ndarray) -> Observation:
-        s = self.state
-        t = self.arm.terms(s.q, s.qd)
+        s, t = self.state, self.terms
         n = self.noise
         x, xd, f = t.x, t.xd, force
         if n.position or n.velocity or n.force:
@@ -43,8 +43,7 @@ class _SimArm:
         return Observation(s.q, s.qd, x, xd, f)
 
     def _truth(self, force: np.ndarray) -> Truth:
-        t = self.arm.terms(self.state.q, self.state.qd)
-        return Truth(t.x, t.xd, self.state.xdd, force)
+        return Truth(self.terms.x, self.terms.xd, self.state.xdd, force)
 
 
 class SimMasterDevice(_SimArm):
@@ -68,8 +67,8 @@ class SimMasterDevice(_SimArm):
 
     def advance(self) -> None:
         k = min(self.k, len(self.rest) - 1)
-        self.state = plant_step(self.arm, self.state, self.cmd, None, self.hand,
-                                self.rest[k], self.exo[k], self.Ts, self.substeps)
+        self.state, self.terms = plant_step(self.arm, self.state, self.terms, self.cmd, None, self.hand,
+                                            self.rest[k], self.exo[k], self.Ts, self.substeps)
         self.k += 1
 
     def truth(self) -> Truth:
@@ -97,8 +96,8 @@ class SimSlaveRobot(_SimArm):
         self.tau = np.asarray(tau, dtype=float)
 
     def advance(self) -> None:
-        self.state = plant_step(self.arm, self.state, None, self.tau, self.env, None, None,
-                                self.Ts, self.substeps)
+        self.state, self.terms = plant_step(self.arm, self.state, self.terms, None, self.tau, self.env,
+                                            None, None, self.Ts, self.substeps)
         self.k += 1
 
     def truth(self) -> Truth:

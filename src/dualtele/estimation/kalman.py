@@ -77,9 +77,11 @@ def observer_step(model: ObserverModel, s: ObserverState, u_prev: np.ndarray,
                   z_x: np.ndarray, z_v: np.ndarray) -> ObserverState:
     """One tick: predict with the input applied over the last interval, update with [x, xd]."""
     if model.K is not None:
-        X = model.A @ s.X + np.outer(model.B, u_prev)
-        Z = np.stack([z_x, z_v])
-        return ObserverState(X + model.K @ (Z - X[:2]), None)
+        X = model.A @ s.X
+        X[1] += model.B[1] * u_prev                  # B has a single non-zero row (eq. 43)
+        K = model.K
+        X += K[:, 0:1] * (z_x - X[0]) + K[:, 1:2] * (z_v - X[1])
+        return ObserverState(X, None)
     cols, Ps = [], []
     for ax in range(2):
         x, P = kf_predict(s.X[:, ax:ax + 1], s.P[ax], model.A, model.Q,

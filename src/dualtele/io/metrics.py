@@ -7,7 +7,8 @@ the delayed values it received), after the warm-up:
   x_m2 = x_m2 - x_m2d  (master 2, eq. 6)     F_e  = F_e  - F_ed   (slave, eq. 9)
 rms: root mean square of the error's Euclidean norm; max: its largest value; nrmse: rms over
 the peak-to-peak range of the desired signal (the larger of the two axes' ranges), None when
-that range is zero.
+that range is zero. `stable` is false when a run left the configured limits (it is then cut
+short), went non-finite, or kept its commands saturated beyond `limits.saturation`.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def error_stats(actual: np.ndarray, desired: np.ndarray) -> dict:
 
 
 def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, config_hash: str,
-                    diverged: str | None = None) -> dict:
+                    diverged: str | None = None, max_saturation: float = 1.0) -> dict:
     def window(node: str) -> np.ndarray:
         return data[node]["t"] >= warmup
 
@@ -59,6 +60,11 @@ def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, confi
                          if k in ("rms", "nrmse")}
     S = vec(data["slave"], "S")
     max_S = float(np.max(np.abs(S))) if len(S) else 0.0
+    saturation = {n: float(np.mean(data[n]["saturated"][window(n)])) if window(n).any() else 0.0 for n in data}
+    worst = max(saturation, key=saturation.get)
+    if diverged is None and saturation[worst] > max_saturation:
+        diverged = (f"{worst}: command saturated in {100 * saturation[worst]:.0f}% of ticks after warm-up "
+                    f"(limits.saturation {100 * max_saturation:.0f}%)")
     stable = diverged is None and finite and np.isfinite(max_S)
     return {
         "stable": bool(stable),
@@ -67,6 +73,7 @@ def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, confi
         "duration_s": float(max(data[n]["t"][-1] if len(data[n]["t"]) else 0.0 for n in data)),
         "objectives": objectives,
         "observer": observer,
+        "saturation": saturation,
         "sliding": {"max_abs_S": max_S,
                     "max_abs_S_after_warmup": float(np.max(np.abs(S[ws]))) if ws.any() else None},
         "config_hash": config_hash,

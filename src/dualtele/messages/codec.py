@@ -43,7 +43,8 @@ def encode(m: Message) -> bytes:
 
 
 def decode(buf: bytes | bytearray | memoryview) -> Message:
-    buf = bytes(buf)
+    if not isinstance(buf, bytes):
+        buf = bytes(buf)
     if len(buf) < HEADER.size:
         raise DecodeError("size", f"{len(buf)} bytes, header needs {HEADER.size}")
     magic, ver, kind, sid, _, seq, t_ns = HEADER.unpack_from(buf)
@@ -58,7 +59,8 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     if len(buf) != SIZES[kind]:
         raise DecodeError("size", f"{len(buf)} bytes, kind {kind} is {SIZES[kind]}")
     v = np.frombuffer(buf, dtype="<f8", offset=HEADER.size)
-    if not np.all(np.isfinite(v)):
+    total = float(v.sum())
+    if total - total != 0.0:                 # NaN or inf somewhere (an overflowing sum is absurd too)
         raise DecodeError("nonfinite", "NaN or infinite field")
     sender = SENDER_NAMES[sid]
     if kind == KIND_MASTER:

@@ -55,19 +55,28 @@ def make_inbox(cfg: Experiment, node: str, validate=None) -> Inbox:
                  validate=validate)
 
 
-def divergence(cfg: Experiment, node: str, row: np.ndarray, columns) -> str | None:
-    """None while the node's recorded state is finite and inside the configured limits."""
-    if not np.isfinite(row).all():
-        bad = [n for n, v in zip(columns.names, row) if not np.isfinite(v)]
-        return f"{node}: non-finite {', '.join(bad[:4])}"
-    x = row[columns.slices["x"]]
-    if float(np.max(np.abs(x))) > cfg.limits.position:
-        return f"{node}: |x| = {float(np.max(np.abs(x))):.3g} m > limits.position {cfg.limits.position} m"
-    fname = "F_h" if node != "slave" else "F_e"
-    f = row[columns.slices[fname]]
-    if float(np.max(np.abs(f))) > cfg.limits.force:
-        return f"{node}: |{fname}| = {float(np.max(np.abs(f))):.3g} N > limits.force {cfg.limits.force} N"
-    return None
+class DivergenceCheck:
+    """Cheap per-row check: recorded position and force magnitudes inside the limits, finite."""
+
+    def __init__(self, cfg: Experiment, node: str, columns):
+        self.node, self.columns = node, columns
+        self.fname = "F_h" if node != "slave" else "F_e"
+        self.pos = columns.slices["x"]
+        fs = [columns.slices[self.fname], columns.slices[self.fname + "_hat"]]     # estimates may diverge too
+        self.force = np.r_[fs[0], fs[1]]
+        self.lim_x, self.lim_f = cfg.limits.position, cfg.limits.force
+
+    def __call__(self, row: np.ndarray) -> str | None:
+        mx = float(np.max(np.abs(row[self.pos])))
+        mf = float(np.max(np.abs(row[self.force])))
+        if mx <= self.lim_x and mf <= self.lim_f:      # False for NaN as well
+            if row.sum() - row.sum() == 0.0:
+                return None
+            bad = [n for n, v in zip(self.columns.names, row) if not np.isfinite(v)]
+            return f"{self.node}: non-finite {', '.join(bad[:4])}"
+        if not mx <= self.lim_x:
+            return f"{self.node}: |x| = {mx:.3g} m beyond limits.position {self.lim_x} m"
+        return f"{self.node}: |{self.fname}| or its estimate = {mf:.3g} N beyond limits.force {self.lim_f} N"
 
 
 def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
@@ -85,6 +94,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     dec = cfg.output.decimate
     recorders = {n: (writer.recorder(n, nodes[n].columns, n_ticks // dec + 2) if writer
                      else _memory_recorder(nodes[n].columns, n_ticks // dec + 2)) for n in NODES}
+    checks = {n: DivergenceCheck(cfg, n, nodes[n].columns) for n in NODES}
     bar = None
     if progress and n_ticks * 20e-6 > 3.0:       # only for runs longer than a few seconds
         from tqdm import tqdm
@@ -104,7 +114,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
                 if record:
                     for ob in observers:
                         ob.on_row(n, row, nodes[n].columns)
-                    why = divergence(cfg, n, row, nodes[n].columns)
+                    why = checks[n](row)
                     if why and diverged is None:
                         diverged = f"t = {t_ns * 1e-9:.3f} s: {why}"
             if diverged:
@@ -121,7 +131,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     wall = time.perf_counter() - t0
     data = {n: recorders[n].data() for n in NODES}
     from dualtele.io.metrics import compute_metrics
-    metrics = compute_metrics(data, cfg.limits.warmup, cfg.hash(), diverged)
+    metrics = compute_metrics(data, cfg.limits.warmup, cfg.hash(), diverged, cfg.limits.saturation)
     metrics["channels"] = {}
     for n in NODES:
         metrics["channels"].update(inboxes[n].delay_stats())

@@ -201,6 +201,7 @@ class NodeProcess:
         return NodeOutcome(code, msg, stats)
 
     def _loop(self, core, dev, inbox, bus, start) -> dict:
+        from dualtele.transport.zenoh_bus import experiment_hash
         cfg, node = self.cfg, self.node
         Ts_ns = seconds_to_ns(cfg.timing.Ts)
         n_ticks = cfg.timing.n_ticks
@@ -289,6 +290,7 @@ class NodeProcess:
             "columns": core.columns.schema(),
             "session_id": cfg.transport.session_id,
             "config_hash": cfg.hash(),
+            "experiment_hash": experiment_hash(cfg),
             "ticks": int(ran),
             "ticks_planned": n_ticks + 1,
             "t_end_s": float((starts[-1] - epoch) / 1e9) if ran else 0.0,
@@ -305,7 +307,8 @@ class NodeProcess:
             },
             "channels": chans,
             "bus": {"published": bus.counters.published, "publish_errors": bus.counters.publish_errors,
-                    "early_samples": bus.counters.foreign},
+                    "early_samples": bus.counters.foreign, "zenoh_peers_at_start": start.zenoh_peers,
+                    "zenoh_peers_at_end": bus.zenoh_peers()},
             "peer_events": [{"t_s": (e.t_mono_ns - epoch) / 1e9, "peer": e.peer, "alive": e.alive}
                             for e in bus.events],
         }

@@ -34,15 +34,14 @@ def report(out: Path) -> dict:
         raise OutputError(f"{out}: missing node outputs: {', '.join(missing)} "
                           f"(did all three nodes write into this folder?)")
     stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES}
-    hashes = {s["config_hash"] for s in stats.values()}
-    if len(hashes) != 1:
-        which = ", ".join(f"{n}: {s['config_hash']}" for n, s in stats.items())
+    if len({s["experiment_hash"] for s in stats.values()}) != 1:
+        which = ", ".join(f"{n}: {s['experiment_hash']}" for n, s in stats.items())
         raise OutputError(f"{out}: the three nodes ran different configs ({which})")
     data = {n: read_timeseries(out / f"{n}.csv") for n in NODES}
     write_json_atomic(out / "columns.json", {n: stats[n]["columns"] for n in NODES})
     diverged = next((stats[n]["diverged"] for n in NODES if stats[n].get("diverged")), None)
     warmup = float(cfg.get("limits", {}).get("warmup", 1.0))
-    metrics = compute_metrics(data, warmup, hashes.pop(), diverged)
+    metrics = compute_metrics(data, warmup, stats["slave"]["config_hash"], diverged)
     metrics["channels"] = {}
     for n in NODES:
         metrics["channels"].update(stats[n]["channels"])

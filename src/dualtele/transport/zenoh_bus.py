@@ -130,6 +130,7 @@ class StartInfo:
     epoch_ns: int           # this process's time.monotonic_ns() at t = 0
     same_clock: bool        # True: the slave's monotonic clock is ours (one host)
     waited_s: float
+    zenoh_peers: int = 0    # Zenoh peers connected to this session at the start
 
 
 class ZenohBus:
@@ -196,6 +197,13 @@ class ZenohBus:
             s.close()
         except Exception:
             pass
+
+    def zenoh_peers(self) -> int:
+        """How many Zenoh peers this session is linked to (a diagnostic; -1 if unknown)."""
+        try:
+            return len(list(self.session.info.peers_zid()))
+        except Exception:
+            return -1
 
     def __enter__(self) -> "ZenohBus":
         return self.open()
@@ -306,7 +314,7 @@ class ZenohBus:
                     self._put_ctl("ctl/start", {"epoch_ns": epoch, "remaining_ns": epoch - time.monotonic_ns(),
                                                 "boot_id": me_boot, "hash": self._hash})
                     if epoch - now < 60_000_000:      # the node loop paces the rest to t = 0
-                        return StartInfo(epoch, True, (now - t_begin) / 1e9)
+                        return StartInfo(epoch, True, (now - t_begin) / 1e9, self.zenoh_peers())
             else:
                 if not missing and not starts:
                     self._put_ctl(f"ctl/ready/{self.node}", {"hash": self._hash})
@@ -316,11 +324,11 @@ class ZenohBus:
                         raise StartMismatch(f"the slave runs another experiment (config hash {body.get('hash')}, "
                                             f"{self.node}'s is {self._hash}) under session id {tr.session_id!r}")
                     if body.get("boot_id") == me_boot:
-                        return StartInfo(int(body["epoch_ns"]), True, (now - t_begin) / 1e9)
+                        return StartInfo(int(body["epoch_ns"]), True, (now - t_begin) / 1e9, self.zenoh_peers())
                     # another host: arrival + remaining lead, smallest over the repeats so far
                     ep = min(arr + int(b["remaining_ns"]) for arr, b in starts)
                     if ep - now < 60_000_000:
-                        return StartInfo(ep, False, (now - t_begin) / 1e9)
+                        return StartInfo(ep, False, (now - t_begin) / 1e9, self.zenoh_peers())
             # progress messages
             waiting = missing or (["start agreement"] if self.node != "slave" else
                                   [f"ready from {p}" for p in ("m1", "m2") if p not in ready] or ["t = 0"])
