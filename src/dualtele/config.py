@@ -302,6 +302,26 @@ class RerunCfg(Strict):
         "period); all: every column of the node's time series as well")
 
 
+class Safety(Strict):
+    """Faults and bad input (see docs/faults.md): which messages are absurd, when a peer's data
+    counts as stale, and how the devices go safe and come back."""
+    max_position: float = Q(1.0, "m", "a received position beyond this (any axis) is absurd: dropped, counted", gt=0)
+    max_velocity: float = Q(20.0, "m/s", "a received velocity beyond this is absurd", gt=0)
+    max_acceleration: float = Q(1e4, "m/s^2", "a received (measured or model) acceleration beyond this is absurd", gt=0)
+    max_force: float = Q(1000.0, "N", "a received force beyond this is absurd", gt=0)
+    stale_gap: float = Q(0.2, "s", "a peer's data is stale when no new message has arrived (or been released by the "
+                         "delay shim) for this long: an arrival gap, never a message age (the delay is unknown)", gt=0)
+    on_stale: Literal["resume", "stop"] = Q(
+        "resume", "-", "stale data: resume (go safe, ramp back in when fresh data flows again) or stop the run")
+    lost_hold: float = Q(0.3, "s", "after a peer is gone (liveliness token dropped) a node stays safe this long "
+                         "(recording) and then stops, naming the lost peer", ge=0, le=10)
+    master_damping: float = Q(2.0, "N s/m", "damping a master adds in safe mode (the reflected force ramps to zero)", ge=0)
+    hold_stiffness: float = Q(100.0, "1/s^2", "slave hold in safe mode: acceleration per metre of drift from the hold point", ge=0)
+    hold_damping: float = Q(20.0, "1/s", "slave hold in safe mode: acceleration per m/s of tip velocity", ge=0)
+    ramp_out: float = Q(0.05, "s", "going safe: the law fades into the safe behaviour over this time", ge=0, le=5)
+    ramp_in: float = Q(0.1, "s", "after the start and after a safe episode the law fades back in over this time", ge=0, le=5)
+
+
 class Experiment(Strict):
     name: str = Q("experiment", "-", "a label")
     description: str = Q("", "-", "free text")
@@ -316,6 +336,7 @@ class Experiment(Strict):
     output: Output = Field(default_factory=Output)
     transport: Transport = Field(default_factory=Transport)
     rerun: RerunCfg = Field(default_factory=RerunCfg)
+    safety: Safety = Field(default_factory=Safety)
     _base_dir: Path | None = PrivateAttr(None)
 
     @model_validator(mode="after")
