@@ -11,7 +11,7 @@ m1:
   noise: {position: 1.0e-5, velocity: 1.0e-4, acc_cutoff: 3.0}
   observer: {q_dF: 3.0, r_x: 1.0e-10, r_v: 1.0e-8}
   operator:
-    M_h: 2.0
+    M_h: 3.0
     B_h: 30.0
     K_h: 100.0
     rest:
@@ -21,7 +21,7 @@ m2:
   noise: {position: 1.0e-5, velocity: 1.0e-4, acc_cutoff: 3.0}
   observer: {q_dF: 3.0, r_x: 1.0e-10, r_v: 1.0e-8}
   operator:
-    M_h: 2.0
+    M_h: 3.0
     B_h: 30.0
     K_h: 100.0
     force:
