@@ -24,8 +24,8 @@ from dualtele.io.timeseries import read_timeseries
 from dualtele.nodes.master import MASTER_COLUMNS
 from dualtele.nodes.slave import SLAVE_COLUMNS
 from dualtele.runtime.lockstep import run as run_lockstep
-from dualtele.viz.rerun_log import (APP_ID, NODES, PEERS, RerunError, decimation, make_logger,
-                                    node_series)
+from dualtele.viz.rerun_log import (APP_ID, NODES, PEERS, SEQ_COLUMN, RerunError, decimation,
+                                    make_logger, node_series)
 
 COLUMNS = {"m1": MASTER_COLUMNS, "m2": MASTER_COLUMNS, "slave": SLAVE_COLUMNS}
 CSV_RTOL = 1e-9      # %.10g in the CSV files
@@ -80,7 +80,7 @@ def short_cfg(**rerun):
 
 
 def check_run_folder(out: Path, every: int, signals: str, data: dict | None = None,
-                     channels: dict | None = None) -> str:
+                     channels: dict | None = None, stats: dict | None = None) -> str:
     """Assert the three .rrd files against the CSVs; return the shared recording id."""
     rec_ids = set()
     for node in NODES:
@@ -93,10 +93,12 @@ def check_run_folder(out: Path, every: int, signals: str, data: dict | None = No
         n_expected = math.ceil(n_rows / every)
         expected = {s.path for s in node_series(node, COLUMNS[node], signals)}
         assert set(ents) == expected, set(ents) ^ expected
-        t_ref = np.round(csv["t"][::every] * 1e9).astype(np.int64)
+        t_ref = csv["t"][::every] * 1e9
         for ent, d in ents.items():
             assert len(d["v"]) == n_expected, (ent, len(d["v"]), n_expected)
-            np.testing.assert_array_equal(d["t"], t_ref, err_msg=ent)
+            np.testing.assert_allclose(d["t"], t_ref, rtol=CSV_RTOL, atol=1.0, err_msg=ent)
+            if data is not None:
+                np.testing.assert_array_equal(d["t"], np.round(data[node]["t"][::every] * 1e9), err_msg=ent)
             assert np.all(np.diff(d["wall"]) >= 0)
             col = column_of(node, ent)
             if col is None:
@@ -108,14 +110,26 @@ def check_run_folder(out: Path, every: int, signals: str, data: dict | None = No
         # measured delays: the newest accepted message's send-to-release delay
         for peer in PEERS[node]:
             dl = ents[f"{node}/delay/{peer}"]["v"]
-            got = dl[np.isfinite(dl)]
-            assert got.size > 0.8 * n_expected
-            if channels is not None:
+            # a delay exists from the first message accepted from that peer on
+            received = csv[SEQ_COLUMN[(node, peer)]][::every] > 0
+            np.testing.assert_array_equal(np.isfinite(dl), received, err_msg=f"{node}/delay/{peer}")
+            got = dl[received]
+            assert got.size > n_expected / 3, "the channel delivered during most of the run"
+            if channels is not None:       # lock-step: constant, exactly the inbox's figure
                 st = channels[f"{peer}->{node}"]
                 np.testing.assert_allclose(got, st["p50"], rtol=0, atol=1e-12)
                 assert st["max"] == pytest.approx(st["p50"], abs=1e-12)
+            if stats is not None:          # three processes: the newest accepted message's delay
+                st = stats[node]["channels"][f"{peer}->{node}"]
+                assert got.min() >= st["configured_s"] - 1e-9
+                assert got.max() <= st["max"] + 1e-9
+                assert np.median(got) == pytest.approx(st["p50"], abs=5e-3)
         period = ents[f"{node}/timing/period"]["v"]
         assert np.isnan(period[0]) and np.all(period[1:] > 0)
+        if stats is not None:              # the loop's own tick-to-tick periods
+            tp = stats[node]["timing"]["period_s"]
+            assert period[1:].max() <= tp["max"] + 1e-9
+            assert np.median(period[1:]) == pytest.approx(tp["p50"], rel=0.2)
     assert len(rec_ids) == 1, rec_ids
     return rec_ids.pop()
 
@@ -227,7 +241,9 @@ def test_cli_run_save_then_view(tmp_path):
     r = _cli("run", str(cfgfile), "--out", str(out), "--rerun", "save", "--no-progress")
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.glob("*.rrd")) == ["m1.rrd", "m2.rrd", "slave.rrd"]
-    assert "mode: save" in (out / "config.yaml").read_text()
+    import yaml
+    # --rerun chooses the logging only: not part of the experiment (nor of its config hash)
+    assert yaml.safe_load((out / "config.yaml").read_text())["rerun"]["mode"] == "off"
     check_run_folder(out, 1, "plots")
     r = _cli("view", str(out), "--print-command")
     assert r.returncode == 0, r.stderr
@@ -236,7 +252,59 @@ def test_cli_run_save_then_view(tmp_path):
     assert r.returncode == 2 and "--web" in r.stderr
     r = _cli("view", str(tmp_path))
     assert r.returncode == 2 and "no Rerun recordings" in r.stderr
+    r = _cli("run", str(cfgfile), "--out", str(out), "--overwrite")          # off: no stale .rrd left
+    assert r.returncode == 0, r.stderr
+    assert not list(out.glob("*.rrd"))
     r = _cli("run", str(cfgfile), "--out", str(tmp_path / "r2"), "--rerun", "spawn")
     assert r.returncode == 2 and "display" in r.stderr
     assert not (tmp_path / "r2").exists()
     json.loads((out / "metrics.json").read_text())
+
+
+# ---------------------------------------------------------------- three processes
+def _free_base_port(n: int = 3) -> int:
+    import random
+    import socket
+    rng = random.Random()
+    for _ in range(200):
+        base = rng.randrange(20000, 60000)
+        ok = True
+        for i in range(n):
+            with socket.socket() as so:
+                try:
+                    so.bind(("127.0.0.1", base + i))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    raise RuntimeError("no free ports")
+
+
+@pytest.mark.multiprocess
+@pytest.mark.timeout(180)
+def test_three_process_save(tmp_path):
+    """`dualtele launch --rerun save`: each node process writes its own .rrd; together they are
+    one recording holding the same samples as the nodes' CSV files, with the measured delays
+    and loop periods of the real-time loop."""
+    import uuid
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "run"
+    sid = f"t-rerun-{uuid.uuid4().hex[:8]}"
+    r = _cli("launch", str(root / "configs" / "smoke.yaml"), "--out", str(out), "--rerun", "save",
+             "--set", "timing.duration=1.5", "--set", f"transport.session_id={sid}",
+             "--set", f"transport.base_port={_free_base_port()}", "--set", "output.figures=false",
+             timeout=170)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES}
+    rid = check_run_folder(out, 1, "plots", stats=stats)
+    from dualtele.config import load_config
+    assert rid.startswith(load_config(out / "config.yaml").hash())
+    # a second launch of the same experiment is another recording
+    out2 = tmp_path / "run2"
+    r = _cli("launch", str(root / "configs" / "smoke.yaml"), "--out", str(out2), "--rerun", "save",
+             "--set", "timing.duration=0.3", "--set", f"transport.session_id={sid}",
+             "--set", f"transport.base_port={_free_base_port()}", "--set", "output.figures=false",
+             timeout=170)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert read_rrd(out2 / "m1.rrd")[0][0].recording_id != rid

@@ -71,18 +71,18 @@ def validate(config: Path, overrides: tuple[str, ...]) -> None:
 @click.option("--overwrite", is_flag=True, help="replace a run already in --out")
 @click.option("--no-progress", is_flag=True, help="no progress bar")
 @click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
-              help="Rerun logging (overrides rerun.mode; default off): save writes <out>/<node>.rrd")
+              help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
 @user_errors
 def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no_progress: bool,
         rerun_mode: str | None) -> None:
     """Run CONFIG in the deterministic single-process lock-step runner."""
     from dualtele.runtime.lockstep import run as run_lockstep
-    from dualtele.viz.rerun_log import make_logger
+    from dualtele.viz.rerun_log import make_logger, remove_recordings
 
-    if rerun_mode:
-        overrides = (*overrides, f"rerun.mode={rerun_mode}")
     cfg = load(config, overrides)
-    logger = make_logger(cfg, out)
+    logger = make_logger(cfg, out, rerun_mode)      # None for off
+    if overwrite and out.is_dir():
+        remove_recordings(out)                      # never leave an earlier run's .rrd behind
     result = run_lockstep(cfg, out_dir=out, overwrite=overwrite, progress=not no_progress,
                           observers=[logger] if logger is not None else ())
     m = result.metrics

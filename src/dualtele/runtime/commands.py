@@ -18,18 +18,32 @@ from dualtele.io.rundir import OutputError
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="run folder (shared by the three nodes on one machine): <node>.csv, <node>.stats.json")
 @click.option("--overwrite", is_flag=True, help="replace this node's outputs already in --out")
+@click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
+              help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
 @user_errors
-def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool) -> None:
+def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
+         rerun_mode: str | None) -> None:
     """Run one node (master1, master2 or slave) of CONFIG as a real-time process over Zenoh.
 
     Start the three in any order; each waits for the other two (transport.start_timeout)
     and they start together. Exit: 0 finished, 2 config/output error, 3 a peer never
     appeared, 4 stopped at a peer's request, 5 a peer runs another experiment, 128+N stopped
     by signal N (outputs written)."""
-    from dualtele.runtime.realtime import run_node
+    from dualtele.runtime.realtime import CLI_NAMES, NodeProcess
+    from dualtele.viz.rerun_log import node_logger
 
     cfg = load(config, overrides)
-    outcome = run_node(cfg, name, out, overwrite)
+    proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite)     # checks and clears this node's outputs
+    if overwrite:
+        (out / f"{proc.node}.rrd").unlink(missing_ok=True)
+    logger = node_logger(cfg, proc.node, out, rerun_mode)      # None for off
+    if logger is not None:
+        proc.observers.append(logger)
+    try:
+        outcome = proc.run()
+    finally:
+        if logger is not None:
+            logger.close()
     click.echo(outcome.message, err=True)
     sys.exit(outcome.exit_code)
 
@@ -39,8 +53,10 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="run folder to write (the three nodes' outputs, metrics.json, figures)")
 @click.option("--overwrite", is_flag=True, help="replace a run already in --out")
+@click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
+              help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
 @user_errors
-def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool) -> None:
+def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, rerun_mode: str | None) -> None:
     """Start the three nodes of CONFIG as processes, stream their logs, wait, and report.
 
     Ctrl-C stops all three (they still write their outputs)."""
@@ -48,8 +64,14 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool)
     from dualtele.runtime.launcher import CLI_OF, Launcher, describe_exit
     from dualtele.runtime.report import report, summary
 
+    from dualtele.viz.rerun_log import RUN_ID_ENV, new_run_id, remove_recordings, spawn_viewer
+
     cfg = load(config, overrides)                       # fail early, once, on a bad config
     prepare_run_dir(out, overwrite)
+    if overwrite:
+        remove_recordings(out)
+    if (rerun_mode or cfg.rerun.mode) == "spawn":
+        spawn_viewer(cfg)                               # one viewer; the nodes stream to it
     interrupted = []
 
     def on_signal(signum, _frame):
@@ -57,7 +79,8 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool)
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     limit = cfg.transport.start_timeout + cfg.timing.duration * 3 + 60.0
     try:
-        with Launcher(config, out, overrides) as la:
+        with Launcher(config, out, overrides, extra_args=["--rerun", rerun_mode] if rerun_mode else [],
+                      env={RUN_ID_ENV: new_run_id()}) as la:      # one Rerun recording id for the three
             la.start_all()
             codes = la.wait(timeout=limit, should_stop=lambda: bool(interrupted))
             if interrupted:

@@ -218,6 +218,7 @@ class NodeProcess:
         mono = time.monotonic_ns
         stop = self.stop
         observers = self.observers
+        timing_obs = [ob for ob in observers if hasattr(ob, "on_timing")]   # e.g. the Rerun logger
         diverged = None
         progress_every = max(1, int(round(5.0 / cfg.timing.Ts)))
         k = 0
@@ -239,6 +240,13 @@ class NodeProcess:
                 msg = core.tick(t_ns, peers, row)
                 bus.publish(node, encode(msg), t_ns)
                 if record:
+                    if timing_obs:     # this tick's period and each channel's newest delay [s]
+                        tv = {"period": (t0 - starts[k - 1]) * 1e-9 if k else float("nan")}
+                        for p in peers_names:
+                            dl = inbox.channels[p].delays_ns
+                            tv[f"delay/{p}"] = dl[-1] * 1e-9 if dl else float("nan")
+                        for ob in timing_obs:
+                            ob.on_timing(node, tv)
                     for ob in observers:
                         ob.on_row(node, row, core.columns)
                     why = check(row)

@@ -111,7 +111,7 @@ def recording_id(cfg, run_id: str | None = None) -> str:
     """`<config hash>-<run id>`; the run id is the session id of a three-process run, or a
     fresh time stamp plus random suffix for a lock-step run (so re-runs never merge)."""
     if run_id is None:
-        run_id = time.strftime("%Y%m%dT%H%M%S") + "-" + secrets.token_hex(3)
+        run_id = new_run_id()
     return f"{cfg.hash()}-{run_id}"
 
 
@@ -383,6 +383,40 @@ class RerunLogger:
         return {n: lg.rows_logged for n, lg in self.logs.items()}
 
 
+RUN_ID_ENV = "DUALTELE_RUN_ID"     # set by `dualtele launch` for its three nodes
+
+
+def node_columns(node: str):
+    from dualtele.nodes.master import MASTER_COLUMNS
+    from dualtele.nodes.slave import SLAVE_COLUMNS
+    return SLAVE_COLUMNS if node == "slave" else MASTER_COLUMNS
+
+
+def node_logger(cfg, node: str, run_dir: Path | None, mode: str | None = None) -> RerunLogger | None:
+    """The logger of one node process of the three-process runtime, its stream already open
+    (so that the loop's first tick does not pay for it); None for `off`.
+
+    The recording id is `<config hash>-<run id>`, the run id being `$DUALTELE_RUN_ID` (a fresh
+    one per `dualtele launch`) or else the session id (`transport.session_id`), which all three
+    processes share. The timing (per-channel delays, loop period) comes from the node loop
+    through `on_timing`."""
+    run_id = os.environ.get(RUN_ID_ENV) or cfg.transport.session_id
+    lg = make_logger(cfg, run_dir, mode, rec_id=recording_id(cfg, run_id), nodes=(node,), derive="external")
+    if lg is not None:
+        lg.prepare(node, node_columns(node))
+    return lg
+
+
+def new_run_id() -> str:
+    return time.strftime("%Y%m%dT%H%M%S") + "-" + secrets.token_hex(3)
+
+
+def remove_recordings(run_dir: Path) -> None:
+    """Delete the nodes' .rrd files of an earlier run in run_dir (on --overwrite)."""
+    for n in NODES:
+        (Path(run_dir) / f"{n}.rrd").unlink(missing_ok=True)
+
+
 def make_logger(cfg, run_dir: Path | None = None, mode: str | None = None, rec_id: str | None = None,
                 nodes=NODES, derive: str = "rows", row_period: float | None = None,
                 blueprint_node: str | None = "slave") -> RerunLogger | None:
@@ -393,3 +427,13 @@ def make_logger(cfg, run_dir: Path | None = None, mode: str | None = None, rec_i
     if mode == "off":
         return None
     return RerunLogger(cfg, mode, run_dir, rec_id, nodes, derive, row_period, blueprint_node)
+
+
+def spawn_viewer(cfg) -> None:
+    """Start one local viewer on `rerun.port` (for `dualtele launch --rerun spawn`: the three
+    nodes' `spawn` then find it listening and stream to it instead of starting their own)."""
+    if not has_display():
+        raise RerunError("rerun mode 'spawn' needs a display (none found: DISPLAY/WAYLAND_DISPLAY unset); "
+                         "use --rerun save (then `dualtele view DIR` elsewhere) or --rerun connect")
+    import rerun as rr
+    rr.spawn(port=cfg.rerun.port, connect=False)
