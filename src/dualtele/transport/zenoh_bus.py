@@ -310,6 +310,7 @@ class ZenohBus:
                                             f"the slave's is {self._hash}) under session id {tr.session_id!r}")
                 if epoch is None and not missing and {"m1", "m2"} <= ready:
                     epoch = now + lead_ns
+                    self.epoch_ns = epoch          # receipts from now on are stamped
                 if epoch is not None:
                     self._put_ctl("ctl/start", {"epoch_ns": epoch, "remaining_ns": epoch - time.monotonic_ns(),
                                                 "boot_id": me_boot, "hash": self._hash})
@@ -324,9 +325,11 @@ class ZenohBus:
                         raise StartMismatch(f"the slave runs another experiment (config hash {body.get('hash')}, "
                                             f"{self.node}'s is {self._hash}) under session id {tr.session_id!r}")
                     if body.get("boot_id") == me_boot:
+                        self.epoch_ns = int(body["epoch_ns"])
                         return StartInfo(int(body["epoch_ns"]), True, (now - t_begin) / 1e9, self.zenoh_peers())
                     # another host: arrival + remaining lead, smallest over the repeats so far
                     ep = min(arr + int(b["remaining_ns"]) for arr, b in starts)
+                    self.epoch_ns = ep
                     if ep - now < 60_000_000:
                         return StartInfo(ep, False, (now - t_begin) / 1e9, self.zenoh_peers())
             # progress messages

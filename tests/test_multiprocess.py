@@ -1,0 +1,187 @@
+"""The three-process runtime over real Zenoh: smoke run, start order, missing peer, session
+isolation, network namespaces. Every test is bounded in time and reaps what it started.
+
+Timing tolerances are behavioural, with margins for a loaded 2-core host (10-50 ms stalls):
+the shim never releases early (exact on one host: send and release stamps come from the
+same monotonic clock), and the median extra delay stays within MEDIAN_EXTRA_S. The p99
+targets are checked by scripts/bench_realtime.py, not here."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dualtele.io.timeseries import read_timeseries
+from mp_helpers import SMOKE, netns_unavailable, nodes, read_stats, run_cli, three_namespaces, transport_overrides
+
+pytestmark = pytest.mark.multiprocess
+
+CHANNELS = ("m1->slave", "m2->slave", "slave->m1", "slave->m2", "m1->m2", "m2->m1")
+# Median extra delay over the configured one: transport plus one tick's compute is ~1-2 ms on
+# an idle host, several ms on a loaded one. 10 ms still tells the smoke config's channels
+# apart (20 / 50 / 80 ms): a delay applied on the wrong channel or twice is >= 20 ms off.
+MEDIAN_EXTRA_S = 0.010
+SHORT = ["timing.duration=1.5", "limits.warmup=0.3", "output.figures=false"]
+
+
+def check_channels(stats: dict, delays: dict, min_fraction: float = 0.8) -> None:
+    """Messages flowed on all six channels; none reordered or duplicated; delays as configured."""
+    sent = {n: stats[n]["bus"]["published"] for n in stats}
+    for n, s in stats.items():
+        for ch, c in s["channels"].items():
+            src = ch.split("->")[0]
+            assert c["received"] <= sent[src], f"{ch}: more received than {src} sent (foreign messages?)"
+            # the tail still in the delay line (d / Ts ticks) and stall bursts stay well under 20%
+            assert c["accepted"] >= min_fraction * sent[src], f"{ch}: {c['accepted']} of {sent[src]} accepted"
+            assert c["drops"] == {}, f"{ch}: drops {c['drops']}"
+            d = delays[ch]
+            assert c["configured_s"] == pytest.approx(d)
+            assert c["error"]["n"] == c["accepted"]
+            # never early: release = arrival + d >= send + d on one clock
+            assert c["delivered"]["n"] > 0
+            assert c["error"]["min"] >= -1e-6 and c["delivered_error"]["min"] >= -1e-6
+            assert c["error"]["p50"] <= MEDIAN_EXTRA_S, f"{ch}: median extra delay {c['error']['p50'] * 1e3:.2f} ms"
+    assert {ch for s in stats.values() for ch in s["channels"]} == set(CHANNELS)
+
+
+SMOKE_DELAYS = {"m1->slave": 0.05, "slave->m1": 0.05, "m2->slave": 0.02, "slave->m2": 0.02,
+                "m1->m2": 0.08, "m2->m1": 0.08}
+
+
+@pytest.mark.timeout(120)
+def test_smoke_launch(tmp_path):
+    """CI smoke test: `dualtele launch configs/smoke.yaml` end to end."""
+    out = tmp_path / "run"
+    r = run_cli(["launch", SMOKE, "--out", out, *[a for o in transport_overrides("smoke") for a in ("--set", o)]],
+                timeout=100)
+    assert r.returncode == 0, r.stdout
+    for n in ("master1", "master2", "slave"):
+        assert f"{n:>7}: ok" in r.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["stable"] is True
+    assert m["runner"]["kind"] == "realtime" and m["runner"]["complete"] is True
+    for f in ("config.yaml", "m1.csv", "m2.csv", "slave.csv", "columns.json"):
+        assert (out / f).is_file()
+    assert list((out / "figures").glob("*.png"))
+    stats = read_stats(out)
+    check_channels(stats, SMOKE_DELAYS)
+    assert set(m["channels"]) == set(CHANNELS)
+    for n in ("m1", "m2", "slave"):
+        t = m["timing"][n]
+        assert t["period_error_p50_s"] is not None and t["deadline_misses"] >= 0
+        assert stats[n]["ticks"] == stats[n]["ticks_planned"] == 401
+        data = read_timeseries(out / f"{n}.csv")
+        assert len(data["t"]) == 401 and np.isfinite(data["x_x"]).all()
+    cols = json.loads((out / "columns.json").read_text())
+    assert set(cols) == {"m1", "m2", "slave"} and cols["slave"]["F_e_x"] == "N"
+
+
+def _first_rx_seq(out, node, col):
+    s = read_timeseries(out / f"{node}.csv")[col]
+    nz = s[s > 0]
+    return int(nz[0]) if nz.size else None
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("order", [("slave", "m1", "m2"), ("m2", "slave", "m1")], ids=["slave-first", "master2-first"])
+def test_start_order(tmp_path, order):
+    out = tmp_path / "run"
+    with nodes(out, transport_overrides("order") + SHORT) as la:
+        la.start_all(order, gap_s=1.0)
+        codes = la.wait(timeout=60)
+        log = "\n".join(la.log)
+    assert codes == {"slave": 0, "m1": 0, "m2": 0}, log
+    first = order[0]
+    assert f"{first}: waiting for" in log          # the first one said what it waited for
+    stats = read_stats(out)
+    for n in stats:
+        assert stats[n]["ticks"] == stats[n]["ticks_planned"]
+    check_channels(stats, SMOKE_DELAYS)
+    # a common start: the first master message the slave used is one of the first few sent
+    # (a master that started alone would have been ~100 ticks ahead after a 1 s gap)
+    for m, col in (("m1", "rx_seq_m1"), ("m2", "rx_seq_m2")):
+        seq = _first_rx_seq(out, "slave", col)
+        assert seq is not None and seq <= 30, f"slave first used {m} seq {seq}"
+    r = run_cli(["report", out], timeout=60)
+    assert r.returncode == 0, r.stdout
+    assert json.loads((out / "metrics.json").read_text())["stable"] is True
+
+
+@pytest.mark.timeout(60)
+def test_missing_peer_times_out(tmp_path):
+    out = tmp_path / "run"
+    with nodes(out, transport_overrides("missing", **{"transport.start_timeout": 2.0}) + SHORT) as la:
+        la.start("slave")
+        la.start("m1")
+        codes = la.wait(timeout=40)
+        log = "\n".join(la.log)
+    assert codes == {"slave": 3, "m1": 3}, log
+    assert "m2 never appeared" in log and "transport.start_timeout" in log
+    assert "slave: waiting for m2" in log
+    assert not (out / "slave.stats.json").exists()
+    r = run_cli(["report", out], timeout=30)
+    assert r.returncode == 2 and "missing node outputs" in r.stdout
+
+
+@pytest.mark.timeout(120)
+def test_two_sessions_do_not_cross(tmp_path):
+    """Two runs at once whose Zenoh sessions are linked (run B's nodes also connect to run
+    A's): each sees only its own session's messages and tokens."""
+    oa = transport_overrides("sessA") + SHORT
+    ob = transport_overrides("sessB") + SHORT
+    pa = int(next(o for o in oa if o.startswith("transport.base_port=")).split("=")[1])
+    pb = int(next(o for o in ob if o.startswith("transport.base_port=")).split("=")[1])
+    idx = {"m1": 0, "m2": 1, "slave": 2}
+    with nodes(tmp_path / "a", oa) as la, nodes(tmp_path / "b", ob) as lb:
+        for n in ("slave", "m1", "m2"):
+            la.start(n)
+        for n in ("slave", "m1", "m2"):
+            own = [f"tcp/127.0.0.1:{pb + idx[p]}" for p in idx if p != n]
+            other = [f"tcp/127.0.0.1:{pa + i}" for i in range(3)]
+            lb.start(n, overrides=[f"transport.connect=[{', '.join(own + other)}]"])
+        ca = la.wait(timeout=60)
+        cb = lb.wait(timeout=60)
+        log = "\n".join(la.log + lb.log)
+    assert ca == {"slave": 0, "m1": 0, "m2": 0} and cb == ca, log
+    sa, sb = read_stats(tmp_path / "a"), read_stats(tmp_path / "b")
+    # the two Zenoh networks really were joined: A's nodes were linked to B's three as well
+    for s in list(sa.values()) + list(sb.values()):
+        b = s["bus"]
+        assert max(b["zenoh_peers_at_start"], b["zenoh_peers_at_end"]) >= 4, b
+    for stats in (sa, sb):
+        check_channels(stats, SMOKE_DELAYS)
+        for s in stats.values():
+            assert all(not e["alive"] or e["peer"] in ("m1", "m2", "slave") for e in s["peer_events"])
+    assert sa["slave"]["session_id"] != sb["slave"]["session_id"]
+
+
+@pytest.mark.timeout(120)
+def test_three_network_namespaces(tmp_path):
+    why = netns_unavailable()
+    if why:
+        print(f"network-namespace test skipped: {why}")
+        pytest.skip(why)
+    out = tmp_path / "run"
+    over = transport_overrides("netns") + SHORT
+    port = int(next(o for o in over if o.startswith("transport.base_port=")).split("=")[1])
+    with three_namespaces("n") as ns:
+        listen = [f"transport.listen.{n}=[tcp/{addr}:{port}]" for n, (_, addr) in ns.items()]
+        wrap = {n: ["ip", "netns", "exec", name] for n, (name, _) in ns.items()}
+        with nodes(out, over + listen, wrap=wrap) as la:
+            la.start_all()
+            codes = la.wait(timeout=60)
+            log = "\n".join(la.log)
+    assert codes == {"slave": 0, "m1": 0, "m2": 0}, log
+    stats = read_stats(out)
+    check_channels(stats, SMOKE_DELAYS)
+    assert all(s["bus"]["zenoh_peers_at_start"] == 2 for s in stats.values())
+
+
+@pytest.mark.timeout(30)
+def test_node_rejects_bad_use(tmp_path):
+    r = run_cli(["node", "master3", SMOKE, "--out", tmp_path], timeout=20)
+    assert r.returncode == 2
+    r = run_cli(["report", tmp_path / "nothing"], timeout=20)
+    assert r.returncode == 2 and "no such run folder" in r.stdout and "Traceback" not in r.stdout
