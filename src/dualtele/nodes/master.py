@@ -14,6 +14,8 @@ from dualtele.estimation.differentiator import DiffState, diff_step, lowpass_coe
 from dualtele.estimation.kalman import initial_state, make_observer, observer_step
 from dualtele.io.timeseries import Columns
 from dualtele.messages.types import MasterState, SlaveState
+from dualtele.safety import SafetyGuard
+from dualtele.safety.laws import limit_norm, master_safe_force
 
 Z2 = np.zeros(2)
 
@@ -29,6 +31,7 @@ MASTER_COLUMNS = Columns.build([
     ("rx_x_s", 2, "m"), ("rx_F_e", 2, "N"), ("rx_x_o", 2, "m"), ("rx_F_h_o", 2, "N"),
     ("F_cmd", 2, "N"), ("saturated", 1, "-"),
     ("rx_seq_s", 1, "-"), ("rx_seq_o", 1, "-"),
+    ("safe", 1, "-"), ("engage", 1, "-"),                 # safe mode (1) and the law's weight g (safety/)
 ])
 
 
@@ -55,8 +58,12 @@ class MasterNode:
         self.r_prev = Z2
         self.seq = 0
         self.columns = MASTER_COLUMNS
+        self.guard = SafetyGuard(cfg.safety, name, ("slave", self.other), self.Ts)
+        self.safe_damping = cfg.safety.master_damping
 
-    def tick(self, t_ns: int, peers: dict, row: np.ndarray | None) -> MasterState:
+    def tick(self, t_ns: int, peers: dict, row: np.ndarray | None, links: dict | None = None) -> MasterState:
+        """links: per peer (last arrival, last release) [ns] for the watchdog (Inbox.links())."""
+        g = self.guard.update(t_ns, links) if links is not None else self.guard.engage.step(False)
         obs = self.device.observe()
         terms = self.arm.terms(obs.q, obs.qd)
         s: SlaveState | None = peers.get("slave")
@@ -68,9 +75,14 @@ class MasterNode:
         f_hat = self.obs_state.force
         f_used = obs.force if self.use_sensor else f_hat
         self.diff = diff_step(self.diff, obs.xd, self.Ts, self.beta)
-        f_c, a_m, saturated = master_step(self.params, terms, obs.x, obs.xd, f_used, r)
+        r_applied = g * r if g < 1.0 else r          # safe mode: the reflected force ramps to zero
+        f_c, a_m, saturated = master_step(self.params, terms, obs.x, obs.xd, f_used, r_applied)
+        if g < 1.0:                                   # ... and damping fades in
+            f_c, sat2 = limit_norm(master_safe_force(f_c, obs.xd, g, self.safe_damping), self.params.force_limit)
+            saturated = saturated or sat2
+        self.guard.limited += bool(saturated)
         self.device.command_force(f_c)
-        self.r_prev = r
+        self.r_prev = r_applied
         self.seq += 1
         msg = MasterState(self.name, self.seq, t_ns, obs.x, obs.xd, self.diff.a, a_m, f_used.copy())
         if row is not None:
@@ -100,4 +112,6 @@ class MasterNode:
             row[c["saturated"]] = saturated
             row[c["rx_seq_s"]] = s.seq if s is not None else 0
             row[c["rx_seq_o"]] = o.seq if o is not None else 0
+            row[c["safe"]] = self.guard.safe
+            row[c["engage"]] = g
         return msg

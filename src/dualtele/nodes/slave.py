@@ -12,6 +12,9 @@ from dualtele.devices.interfaces import SlaveRobot
 from dualtele.estimation.kalman import initial_state, make_observer, observer_step
 from dualtele.io.timeseries import Columns
 from dualtele.messages.types import MasterState, SlaveState
+from dualtele.control.computed_torque import computed_torque
+from dualtele.safety import SafetyGuard
+from dualtele.safety.laws import blend, limit_max, slave_hold_acceleration
 
 Z2 = np.zeros(2)
 J12 = ("1", "2")
@@ -29,6 +32,7 @@ SLAVE_COLUMNS = Columns.build([
     ("F_ed", 2, "N"),                      # eq. 9 as the slave saw it
     ("tau", 2, "N m"), ("saturated", 1, "-"),
     ("rx_seq_m1", 1, "-"), ("rx_seq_m2", 1, "-"),
+    ("safe", 1, "-"), ("engage", 1, "-"),  # safe mode (1) and the law's weight g (safety/)
 ], suffixes={"tau": J12})
 
 
@@ -51,9 +55,17 @@ class SlaveNode:
         self.u_prev = Z2
         self.seq = 0
         self.columns = SLAVE_COLUMNS
+        self.guard = SafetyGuard(cfg.safety, "slave", ("m1", "m2"), self.Ts)
+        self.hold_gains = (cfg.safety.hold_stiffness, cfg.safety.hold_damping)
+        self.x_hold: np.ndarray | None = None      # where the slave holds while safe
 
-    def tick(self, t_ns: int, peers: dict, row: np.ndarray | None) -> SlaveState:
+    def tick(self, t_ns: int, peers: dict, row: np.ndarray | None, links: dict | None = None) -> SlaveState:
+        """links: per peer (last arrival, last release) [ns] for the watchdog (Inbox.links())."""
+        was_safe = self.guard.safe
+        g = self.guard.update(t_ns, links) if links is not None else self.guard.engage.step(False)
         obs = self.robot.observe()
+        if self.x_hold is None or (self.guard.safe and not was_safe):
+            self.x_hold = obs.x.copy()
         terms = self.arm.terms(obs.q, obs.qd)
         m1: MasterState | None = peers.get("m1")
         m2: MasterState | None = peers.get("m2")
@@ -61,9 +73,16 @@ class SlaveNode:
         self.obs_state = observer_step(self.obs_model, self.obs_state, self.u_prev, obs.x, obs.xd)
         f_hat = self.obs_state.force
         f_used = obs.force if self.use_sensor else f_hat
-        out, self.ctl = slave_step(self.params, self.ctl, terms, obs.x, obs.xd, f_used, ref)
-        self.robot.command_torque(out.tau)
-        self.u_prev = self.m_nom * out.a_s + f_used
+        out, ctl = slave_step(self.params, self.ctl, terms, obs.x, obs.xd, f_used, ref)
+        if not self.guard.safe:          # the sliding integrals are frozen while safe
+            self.ctl = ctl
+        tau, a_cmd, saturated = out.tau, out.a_s, out.saturated
+        if g < 1.0:                      # safe mode: hold the position with damping (blended by g)
+            a_cmd = blend(g, out.a_s, slave_hold_acceleration(obs.x, obs.xd, self.x_hold, *self.hold_gains))
+            tau, saturated = limit_max(computed_torque(terms, a_cmd, f_used), self.params.torque_limit)
+        self.guard.limited += bool(saturated)
+        self.robot.command_torque(tau)
+        self.u_prev = self.m_nom * a_cmd + f_used
         self.seq += 1
         msg = SlaveState("slave", self.seq, t_ns, obs.x, obs.xd, f_used.copy())
         if row is not None:
@@ -94,10 +113,12 @@ class SlaveNode:
             row[c["S"]] = out.S
             row[c["a_s"]] = out.a_s
             row[c["F_ed"]] = self.alpha * f_h1 + (1 - self.alpha) * f_h2
-            row[c["tau"]] = out.tau
-            row[c["saturated"]] = out.saturated
+            row[c["tau"]] = tau
+            row[c["saturated"]] = saturated
             row[c["rx_seq_m1"]] = m1.seq if m1 is not None else 0
             row[c["rx_seq_m2"]] = m2.seq if m2 is not None else 0
+            row[c["safe"]] = self.guard.safe
+            row[c["engage"]] = g
         return msg
 
 

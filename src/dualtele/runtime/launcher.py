@@ -134,9 +134,10 @@ def describe_exit(code: int | None) -> str:
         return "ok"
     if code < 0:
         return f"killed by {signal.Signals(-code).name}"
-    from dualtele.runtime.realtime import EXIT_MISMATCH, EXIT_PEER_TIMEOUT, EXIT_STOPPED
+    from dualtele.runtime.realtime import EXIT_MISMATCH, EXIT_PEER_LOST, EXIT_PEER_TIMEOUT, EXIT_STOPPED
     known = {2: "configuration or output error", EXIT_PEER_TIMEOUT: "peer wait timed out",
-             EXIT_STOPPED: "stopped early at a peer's request", EXIT_MISMATCH: "peer runs another experiment"}
+             EXIT_STOPPED: "stopped early at a peer's request", EXIT_MISMATCH: "peer runs another experiment",
+             EXIT_PEER_LOST: "lost a peer (went safe, outputs written)"}
     if code in known:
         return f"exit {code}: {known[code]}"
     if code > 128:

@@ -51,6 +51,10 @@ def build_nodes(cfg: Experiment):
 
 
 def make_inbox(cfg: Experiment, node: str, validate=None) -> Inbox:
+    """The node's inbox; `validate` defaults to the magnitude limits of `cfg.safety`."""
+    if validate is None:
+        from dualtele.messages.validate import make_validator
+        validate = make_validator(cfg.safety)
     return Inbox(node, {p: seconds_to_ns(channel_delay(cfg.delays, p, node)) for p in NODES if p != node},
                  validate=validate)
 
@@ -100,6 +104,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
         from tqdm import tqdm
         bar = tqdm(total=n_ticks, unit="tick", desc=cfg.name, mininterval=0.5)
     diverged = None
+    safety_stop = None
     t0 = time.perf_counter()
     k = 0
     try:
@@ -109,7 +114,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
             record = (k % dec) == 0
             for n in NODES:
                 row = recorders[n].next_row() if record else None
-                msg = nodes[n].tick(t_ns, peers[n], row)
+                msg = nodes[n].tick(t_ns, peers[n], row, links=inboxes[n].links())
                 bus.publish(n, encode(msg), t_ns)
                 if record:
                     for ob in observers:
@@ -118,6 +123,10 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
                     if why and diverged is None:
                         diverged = f"t = {t_ns * 1e-9:.3f} s: {why}"
             if diverged:
+                break
+            stop = next((f"{n}: {r}" for n in NODES if (r := nodes[n].guard.stop_reason(t_ns))), None)
+            if stop:                   # e.g. safety.on_stale = stop and a peer went silent
+                safety_stop = f"t = {t_ns * 1e-9:.3f} s: {stop}"
                 break
             for d in devs.values():
                 d.advance()
@@ -137,6 +146,9 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
         metrics["channels"].update(inboxes[n].delay_stats())
     timing = {"wall_s": wall, "ticks": k + 1, "real_time_factor": (k + 1) * cfg.timing.Ts / wall if wall else None}
     metrics["runner"] = {"kind": "lockstep", **timing}
+    metrics["safety"] = {"stop": safety_stop, **{n: nodes[n].guard.summary() for n in NODES}}
+    for n in NODES:
+        metrics["safety"][n]["drops"] = {p: dict(ch.drops) for p, ch in inboxes[n].channels.items()}
     if writer is not None:
         writer.finish(data, metrics)
     return RunResult(metrics, data, out_dir, timing)

@@ -44,6 +44,8 @@ EXIT_OK = 0                # finished (also when the run diverged: that is a res
 EXIT_PEER_TIMEOUT = 3      # a peer never appeared / no start agreement
 EXIT_STOPPED = 4           # a peer asked us to stop early (outputs written)
 EXIT_MISMATCH = 5          # a peer runs another experiment under the same session id
+EXIT_PEER_LOST = 6         # a peer died (liveliness lost) or went silent (safety.on_stale = stop); outputs written
+FLUSH_S = 0.2              # the recorder thread writes finished rows to the CSV this often
 CLI_NAMES = {"master1": "m1", "master2": "m2", "slave": "slave"}
 
 
@@ -123,6 +125,32 @@ def _divergence_check(cfg: Experiment, node: str, columns):
     return lambda row: lockstep.divergence(cfg, node, row, columns)
 
 
+class BackgroundFlush:
+    """Writes a preallocated Recorder's finished rows to its CSV every `period` seconds from a
+    thread, so that a stop (or a kill) loses at most the last period and the close has
+    little left to write. Safe because the buffer never moves (capacity = the whole run) and
+    only rows below the one being filled are written."""
+
+    def __init__(self, rec: Recorder, period: float = FLUSH_S):
+        self.rec, self.period = rec, period
+        self._lock = threading.Lock()
+        self._done = threading.Event()
+        self._t = threading.Thread(target=self._run, name="csv-flush", daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._done.wait(self.period):
+            with self._lock:
+                if self.rec._fh is not None and self.rec.n > 1:
+                    self.rec.flush(upto=self.rec.n - 1)
+
+    def close(self) -> None:
+        self._done.set()
+        self._t.join(timeout=5)
+        with self._lock:
+            self.rec.close()
+
+
 @dataclass
 class NodeOutcome:
     exit_code: int
@@ -190,7 +218,9 @@ class NodeProcess:
             for s, h in old.items():
                 signal.signal(s, h)
         code, msg = EXIT_OK, f"{node}: finished at t = {stats['t_end_s']:.3f} s"
-        if self.stop.kind == "signal":
+        if self.stop.kind == "peer_lost":
+            code, msg = EXIT_PEER_LOST, f"{node}: {self.stop.reason} at t = {stats['t_end_s']:.3f} s (outputs written)"
+        elif self.stop.kind == "signal":
             code, msg = 128 + self.stop.signum, f"{node}: stopped by {self.stop.reason} at t = {stats['t_end_s']:.3f} s (outputs written)"
         elif self.stop.kind == "peer":
             code, msg = EXIT_STOPPED, f"{node}: stopped early: {self.stop.reason} (outputs written)"
@@ -208,6 +238,10 @@ class NodeProcess:
         dec = cfg.output.decimate
         cap = n_ticks // dec + 2
         rec = Recorder(core.columns, cap, self.out / f"{node}.csv", flush_every=cap + 1)
+        flusher = BackgroundFlush(rec)
+        guard = core.guard
+        n_events = 0
+        lost_seen: set[str] = set()
         check = _divergence_check(cfg, node, core.columns)
         peers_names = [p for p in NODES if p != node]
         last_seq = {p: 0 for p in peers_names}
@@ -231,13 +265,18 @@ class NodeProcess:
                 t0 = mono()
                 t_ns = t0 - epoch
                 peers = inbox.poll(t_ns)
+                alive = bus.alive
+                for p in peers_names:       # token gone (not after a clean finish): lost for good
+                    if p not in alive and p not in lost_seen and p not in bus.done:
+                        lost_seen.add(p)
+                        guard.mark_lost(p)
                 for p, m in peers.items():
                     if m is not None and m.seq != last_seq[p]:
                         last_seq[p] = m.seq
                         delivered[p].append(t_ns - m.t_send_ns)
                 record = (k % dec) == 0
                 row = rec.next_row() if record else None
-                msg = core.tick(t_ns, peers, row)
+                msg = core.tick(t_ns, peers, row, links=inbox.links())
                 bus.publish(node, encode(msg), t_ns)
                 if record:
                     if timing_obs:     # this tick's period and each channel's newest delay [s]
@@ -257,6 +296,15 @@ class NodeProcess:
                 dev.advance()
                 starts[k] = t0
                 ends[k] = mono()
+                if len(guard.events) > n_events:
+                    for ev in guard.events[n_events:]:
+                        self.log(f"{node}: safety: t = {ev['t_s']:.3f} s: " + (
+                            f"peer {ev['peer']} {ev['from']} -> {ev['to']}" if "peer" in ev else
+                            ("SAFE MODE (" + ev["why"] + ")" if ev["safe"] else "leaving safe mode, ramping in")))
+                    n_events = len(guard.events)
+                why = guard.stop_reason(t_ns)
+                if why and not stop:
+                    stop.set("peer_lost", why)
                 if bus.stop_request is not None and not stop:
                     r = bus.stop_request
                     if r.get("kind") == "diverged":
@@ -275,9 +323,11 @@ class NodeProcess:
                 ob.close()
             if stop.kind == "signal":
                 bus.request_stop("signal", f"{node}: {stop.reason}")
+            elif not stop:
+                bus.announce_done()
+            flusher.close()
         ran = k if stop else n_ticks + 1
         ran = min(ran, n_ticks + 1)
-        rec.close()
         starts, ends = starts[:ran], ends[:ran]
         deadlines = epoch + np.arange(ran, dtype=np.int64) * Ts_ns
         periods = np.diff(starts)
@@ -304,7 +354,8 @@ class NodeProcess:
             "t_end_s": float((starts[-1] - epoch) / 1e9) if ran else 0.0,
             "diverged": diverged,
             "stop": {"kind": stop.kind, "reason": stop.reason} if stop else None,
-            "start": {"same_clock": start.same_clock, "waited_s": start.waited_s},
+            "start": {"same_clock": start.same_clock, "waited_s": start.waited_s,
+                      "epoch_mono_ns": int(epoch)},   # t = 0 on this host's monotonic clock
             "timing": {
                 "Ts_s": cfg.timing.Ts,
                 "period_error_s": _stats(np.abs(periods - Ts_ns) / 1e9),
@@ -317,6 +368,8 @@ class NodeProcess:
             "bus": {"published": bus.counters.published, "publish_errors": bus.counters.publish_errors,
                     "early_samples": bus.counters.foreign, "zenoh_peers_at_start": start.zenoh_peers,
                     "zenoh_peers_at_end": bus.zenoh_peers()},
+            "safety": {**guard.summary(), "drops": {p: dict(ch.drops) for p, ch in inbox.channels.items()},
+                       "dropped": inbox.dropped()},
             "peer_events": [{"t_s": (e.t_mono_ns - epoch) / 1e9, "peer": e.peer, "alive": e.alive}
                             for e in bus.events],
         }

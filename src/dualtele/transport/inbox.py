@@ -10,6 +10,7 @@ channel for the timing statistics.
 
 from __future__ import annotations
 
+from array import array
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -26,10 +27,11 @@ class PeerChannel:
     line: DelayLine
     latest: Message | None = None
     last_release_ns: int | None = None
+    last_arrival_ns: int | None = None     # receiver clock of the newest delivery (the watchdog's input)
     received: int = 0
     accepted: int = 0
     drops: Counter = field(default_factory=Counter)
-    delays_ns: list[int] = field(default_factory=list)
+    delays_ns: array = field(default_factory=lambda: array("q"))   # compact: a long run keeps one int64 per message
 
 
 class Inbox:
@@ -43,6 +45,7 @@ class Inbox:
         if ch is None:
             return
         ch.received += 1
+        ch.last_arrival_ns = arrival_ns
         ch.line.push(arrival_ns, payload)
 
     def poll(self, now_ns: int) -> dict[str, Message | None]:
@@ -50,6 +53,14 @@ class Inbox:
             for release_ns, payload in ch.line.pop_ready(now_ns):
                 self._accept(ch, release_ns, payload)
         return {p: ch.latest for p, ch in self.channels.items()}
+
+    def links(self) -> dict[str, tuple[int | None, int | None]]:
+        """Per peer (last arrival, last accepted release) on the receiver's clock [ns], None
+        before the first: what the safety watchdog judges staleness from."""
+        return {p: (ch.last_arrival_ns, ch.last_release_ns) for p, ch in self.channels.items()}
+
+    def dropped(self) -> int:
+        return sum(sum(ch.drops.values()) for ch in self.channels.values())
 
     def _accept(self, ch: PeerChannel, release_ns: int, payload: bytes) -> None:
         try:

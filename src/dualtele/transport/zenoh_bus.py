@@ -153,6 +153,7 @@ class ZenohBus:
         self.events: list[PeerEvent] = []
         self.counters = BusCounters()
         self.stop_request: dict | None = None
+        self.done: set[str] = set()      # peers that announced a clean finish (their token going is no loss)
         self._ready: set[str] = set()
         self._ready_hash: dict[str, str] = {}
         self._starts: list[tuple[int, dict]] = []
@@ -260,6 +261,8 @@ class ZenohBus:
         elif key == "ctl/start":
             with self._lock:
                 self._starts.append((time.monotonic_ns(), body))
+        elif key.startswith("ctl/done/"):
+            self.done.add(key.rsplit("/", 1)[-1])
         elif key == "ctl/stop":
             if self.stop_request is None and body.get("from") != self.node:
                 self.stop_request = body
@@ -271,6 +274,10 @@ class ZenohBus:
                              priority=zenoh.Priority.INTERACTIVE_HIGH)
         except zenoh.ZError:
             pass
+
+    def announce_done(self) -> None:
+        """Tell the peers this node finished its run normally (before its token goes)."""
+        self._put_ctl(f"ctl/done/{self.node}", {"from": self.node})
 
     def request_stop(self, kind: str, reason: str) -> None:
         """Ask the peers to stop (sent a few times: it is cheap and must not be lost)."""

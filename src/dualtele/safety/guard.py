@@ -1,0 +1,89 @@
+"""One node's safety state: watchdog + engagement + event log + the stop decision.
+
+Per tick the node calls `update(t_ns, links)`: the watchdog judges every peer, the node is
+safe while any peer is stale or lost, and the engagement factor moves accordingly. Events
+(a peer's status change, entering and leaving safe mode) are logged with their time.
+
+Policy (docs/faults.md): stale data is a network problem that may heal, so by default
+(`on_stale: resume`) the node stays safe while it lasts and ramps back in once fresh data
+flows; a lost peer (its liveliness token dropped: the process died or its session closed)
+cannot rejoin (its clock, state and sequence numbers are gone), so the node holds safe for
+`lost_hold` seconds, still recording, and then asks to stop with a message naming the peer.
+"""
+
+from __future__ import annotations
+
+from dualtele.config import Safety
+from dualtele.safety.ramp import Engagement
+from dualtele.safety.watchdog import LOST, OK, STALE, Watchdog
+
+
+class SafetyGuard:
+    def __init__(self, s: Safety, node: str, peers, Ts: float):
+        self.cfg = s
+        self.node = node
+        self.watch = Watchdog(peers, s.stale_gap)
+        self.engage = Engagement(s.ramp_in, s.ramp_out, Ts)
+        self.safe = False
+        self.events: list[dict] = []
+        self.episodes = 0
+        self.safe_ticks = 0
+        self.limited = 0                 # ticks whose command hit the force / torque limit
+        self._lost_since: int | None = None
+        self._stale_since: int | None = None
+        self.first_lost: tuple[str, int] | None = None     # (peer, t_ns) of the first loss
+        self.first_stale: tuple[str, int] | None = None
+
+    def mark_lost(self, peer: str) -> None:
+        """The runtime saw the peer's liveliness token go (called from the node loop)."""
+        self.watch.mark_lost(peer)
+
+    def update(self, t_ns: int, links) -> float:
+        for p, (old, new) in self.watch.update(t_ns, links).items():
+            self.events.append({"t_s": t_ns * 1e-9, "peer": p, "from": old, "to": new})
+            if new == LOST and self.first_lost is None:
+                self.first_lost = (p, t_ns)
+            if new == STALE and self.first_stale is None:
+                self.first_stale = (p, t_ns)
+        bad = self.watch.bad()
+        safe = bool(bad)
+        if safe != self.safe:
+            self.events.append({"t_s": t_ns * 1e-9, "safe": safe,
+                                "why": ", ".join(f"{p} {self.watch.status[p]}" for p in bad) or "all peers ok"})
+            self.safe = safe
+            if safe:
+                self.episodes += 1
+        if safe:
+            self.safe_ticks += 1
+        lost = any(self.watch.status[p] == LOST for p in bad)
+        stale = any(self.watch.status[p] == STALE for p in bad)
+        self._lost_since = (self._lost_since if self._lost_since is not None else t_ns) if lost else None
+        self._stale_since = (self._stale_since if self._stale_since is not None else t_ns) if stale else None
+        return self.engage.step(safe)
+
+    @property
+    def g(self) -> float:
+        return self.engage.g
+
+    def stop_reason(self, t_ns: int) -> str | None:
+        """Why the run should stop now (None: keep going)."""
+        hold = int(round(self.cfg.lost_hold * 1e9))
+        if self._lost_since is not None and t_ns - self._lost_since >= hold:
+            peers = [p for p in self.watch.peers if self.watch.status[p] == LOST]
+            return (f"lost peer {', '.join(peers)} (liveliness token dropped at t = "
+                    f"{self._lost_since * 1e-9:.3f} s); held safe, stopped")
+        if (self.cfg.on_stale == "stop" and self._stale_since is not None
+                and t_ns - self._stale_since >= hold):
+            peers = [p for p in self.watch.peers if self.watch.status[p] == STALE]
+            return (f"lost peer {', '.join(peers)} (no data for {self.cfg.stale_gap:g} s at t = "
+                    f"{self._stale_since * 1e-9:.3f} s; safety.on_stale = stop)")
+        return None
+
+    def summary(self) -> dict:
+        return {"episodes": self.episodes, "safe_ticks": self.safe_ticks, "limited_ticks": self.limited,
+                "status": dict(self.watch.status), "events": list(self.events),
+                "first_lost": ({"peer": self.first_lost[0], "t_s": self.first_lost[1] * 1e-9}
+                               if self.first_lost else None)}
+
+
+__all__ = ["SafetyGuard", "OK", "STALE", "LOST"]

@@ -1,0 +1,48 @@
+"""Per-peer link health from arrival gaps (never message age: the delay is unknown).
+
+A peer is
+- "lost" once its liveliness token is gone (sticky: a peer that died does not rejoin a run),
+- "stale" when nothing new has arrived from it for longer than `gap` (the transport's
+  arrival stamps), or when nothing new has been released by the delay shim and accepted
+  for longer than `gap` after the first release (garbage keeps arriving, or the stream
+  that reaches the controller has a hole),
+- "ok" otherwise.
+Before the first arrival the start of the run counts as the last arrival, so a peer that
+never sends goes stale `gap` after t = 0.
+"""
+
+from __future__ import annotations
+
+OK, STALE, LOST = "ok", "stale", "lost"
+
+
+class Watchdog:
+    def __init__(self, peers, gap_s: float, start_ns: int = 0):
+        self.peers = tuple(peers)
+        self.gap_ns = int(round(gap_s * 1e9))
+        self.start_ns = int(start_ns)
+        self.status = {p: OK for p in self.peers}
+        self.lost: set[str] = set()
+
+    def mark_lost(self, peer: str) -> None:
+        if peer in self.status:
+            self.lost.add(peer)
+
+    def update(self, t_ns: int, links: dict[str, tuple[int | None, int | None]]) -> dict[str, tuple[str, str]]:
+        """New status of every peer at time t_ns; returns the changes {peer: (old, new)}."""
+        changes = {}
+        for p in self.peers:
+            arrival, release = links.get(p, (None, None))
+            if p in self.lost:
+                new = LOST
+            else:
+                gap_in = t_ns - (arrival if arrival is not None else self.start_ns)
+                gap_out = t_ns - release if release is not None else 0
+                new = STALE if (gap_in > self.gap_ns or gap_out > self.gap_ns) else OK
+            if new != self.status[p]:
+                changes[p] = (self.status[p], new)
+                self.status[p] = new
+        return changes
+
+    def bad(self) -> list[str]:
+        return [p for p in self.peers if self.status[p] != OK]
