@@ -10,6 +10,10 @@ import functools
 import sys
 from pathlib import Path
 
+if __name__ == "__main__":          # `python -m dualtele.cli`: run the one importable copy
+    from dualtele.cli import main as _main
+    sys.exit(_main())
+
 import click
 
 from dualtele.config import ConfigError, Experiment, load_config
@@ -131,6 +135,3 @@ _register()
 def main() -> None:
     cli(prog_name="dualtele")
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,5 @@
+"""`python -m dualtele ...` is the `dualtele` command."""
+
+from dualtele.cli import main
+
+main()

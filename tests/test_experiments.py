@@ -1,0 +1,112 @@
+"""Every shipped config validates and runs; the paper's three experiments run their full
+duration, stable, with their objective errors bounded; runs are deterministic."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import CONFIGS
+from dualtele.config import load_config
+from dualtele.runtime.lockstep import run
+
+ALL_CONFIGS = sorted(p for p in CONFIGS.rglob("*.yaml"))
+
+
+def dualtele(*args, cwd=None, timeout=600):
+    return subprocess.run([sys.executable, "-m", "dualtele.cli", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout)
+
+
+@pytest.mark.parametrize("path", ALL_CONFIGS, ids=lambda p: str(p.relative_to(CONFIGS)))
+def test_every_config_validates_and_runs_briefly(path):
+    cfg = load_config(path, ["timing.duration=0.3"])
+    r = run(cfg)
+    assert r.metrics["stable"], r.metrics["diverged"]
+    assert len(r.data["slave"]["t"]) == cfg.timing.n_ticks // cfg.output.decimate + 1
+
+
+# Bounds: the measured figures of this version (in the comment) with head-room for seeds and
+# platforms; a regression in the controllers or the observer moves them by far more.
+#          x_s nrmse, F_e nrmse, F_h nrmse (both masters), observer rms [N]
+PAPER = {
+    "exp1":      (0.20, 0.40, 0.05, 0.05),   # measured 0.118, 0.255, 0.011, 0.010
+    "exp2_soft": (0.10, 0.40, 0.05, 0.05),   # measured 0.021, 0.240, 0.023, 0.006
+    "exp3_hard": (0.25, 0.45, 0.05, 0.05),   # measured 0.149, 0.289, 0.008, 0.007
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(PAPER))
+def test_paper_experiment_full_duration(name, tmp_path):
+    out = tmp_path / name
+    p = dualtele("run", CONFIGS / "paper" / f"{name}.yaml", "--out", out, "--no-progress")
+    assert p.returncode == 0, p.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["stable"] is True
+    assert m["duration_s"] == pytest.approx(25.0)
+    xs, fe, fh, obs = PAPER[name]
+    assert m["objectives"]["x_s"]["nrmse"] < xs
+    assert m["objectives"]["F_e"]["nrmse"] < fe
+    assert m["objectives"]["F_h1"]["nrmse"] < fh and m["objectives"]["F_h2"]["nrmse"] < fh
+    assert m["observer"]["m1"]["rms"] < obs and m["observer"]["m2"]["rms"] < obs
+    assert m["sliding"]["max_abs_S"] < 20.0          # inside phi's boundary layer
+    for f in ("m1.csv", "m2.csv", "slave.csv", "columns.json", "config.yaml", "figures/teleoperation.png"):
+        assert (out / f).stat().st_size > 0
+    # the recorded effective config reproduces the run's hash
+    assert load_config(out / "config.yaml").hash() == m["config_hash"]
+
+
+def test_same_seed_same_bits_other_seed_other_noise(tmp_path):
+    cfgs = [load_config(CONFIGS / "paper" / "exp2_soft.yaml", ["timing.duration=2", f"timing.seed={s}"]) for s in (5, 5, 6)]
+    outs = []
+    for i, c in enumerate(cfgs):
+        run(c, out_dir=tmp_path / str(i))
+        outs.append({n: (tmp_path / str(i) / f"{n}.csv").read_bytes() for n in ("m1", "m2", "slave")})
+    assert outs[0] == outs[1]
+    assert outs[0]["m1"] != outs[2]["m1"]
+
+
+def test_effective_config_and_overrides_are_recorded(tmp_path):
+    out = tmp_path / "r"
+    p = dualtele("run", CONFIGS / "paper" / "exp2_soft.yaml", "--set", "timing.duration=0.5",
+                 "--set", "alpha=0.8", "--out", out)
+    assert p.returncode == 0, p.stderr
+    cfg = load_config(out / "config.yaml")
+    assert cfg.alpha == 0.8 and cfg.timing.duration == 0.5
+    assert len(np.loadtxt(out / "slave.csv", delimiter=",", skiprows=1)) == 51
+
+
+BAD = [
+    ("m1.impedance.M=0", "m1.impedance.M"),
+    ("alpha=1.5", "alpha"),
+    ("delays.d2=-0.1", "delays.d2"),
+    ("timing.Ts=0", "timing.Ts"),
+    ("slave.phi=0", "slave.phi"),
+    ("slave.K_slid=-1", "slave.K_slid"),
+    ("slave.arm.link_masses=[1.0, 0.0]", "slave.arm.link_masses"),
+    ("slave.arm.home=[0.3, 0.01]", "singularity"),
+    ("m1.operator.rest.x={kind: constant, value: 0.6}", "workspace"),
+    ("env.K_e=stiff", "env.K_e"),
+    ("slave.colour=red", "unknown key"),
+    ("timing.Ts", "expected dotted.key=value"),
+]
+
+
+@pytest.mark.parametrize("override,needle", BAD, ids=[b[0] for b in BAD])
+def test_bad_values_exit_2_naming_the_field(override, needle):
+    path = CONFIGS / "paper" / "exp1.yaml"
+    p = dualtele("validate", path, "--set", override)
+    assert p.returncode == 2
+    assert needle in p.stderr
+    assert "Traceback" not in p.stderr
+    if override != "timing.Ts":
+        assert str(path) in p.stderr          # the message names the file
+
+
+def test_validate_accepts_every_shipped_config():
+    for path in ALL_CONFIGS:
+        p = dualtele("validate", path)
+        assert p.returncode == 0, (path, p.stderr)
