@@ -2,7 +2,7 @@
 
 Layout, little endian: header `<4sBBBBQq` = magic b"DTEL", version, kind, sender id, reserved
 (0), sequence number (u64), send time in ns (i64); then the payload as float64 values, a fixed
-count per kind. `decode` checks size, magic, version, kind, sender and finiteness and raises
+count per kind. `decode` checks size, magic, version, the reserved byte, kind, sender and finiteness and raises
 `DecodeError` with a reason code (used for per-reason drop counters).
 """
 
@@ -47,11 +47,13 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
         buf = bytes(buf)
     if len(buf) < HEADER.size:
         raise DecodeError("size", f"{len(buf)} bytes, header needs {HEADER.size}")
-    magic, ver, kind, sid, _, seq, t_ns = HEADER.unpack_from(buf)
+    magic, ver, kind, sid, reserved, seq, t_ns = HEADER.unpack_from(buf)
     if magic != MAGIC:
         raise DecodeError("magic", repr(magic))
     if ver != VERSION:
         raise DecodeError("version", f"got {ver}, speak {VERSION}")
+    if reserved != 0:                        # version 1 writes 0: anything else is not ours
+        raise DecodeError("reserved", str(reserved))
     if kind not in _N:
         raise DecodeError("kind", str(kind))
     if sid not in SENDER_NAMES or _KIND_OF_SENDER[sid] != kind:

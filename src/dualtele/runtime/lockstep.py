@@ -84,9 +84,10 @@ class DivergenceCheck:
 
 
 def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
-        progress: bool = False, observers=()) -> RunResult:
+        progress: bool = False, observers=(), tamper=None) -> RunResult:
     """Run the experiment; write the run folder if out_dir is given. `observers` are objects
-    with on_row(node, row, columns) / close() (e.g. the Rerun logger)."""
+    with on_row(node, row, columns) / close() (e.g. the Rerun logger). `tamper(sender, t_ns,
+    payload) -> payload | None` (fault-injection tests) may change or drop a publication."""
     from dualtele.io.outputs import RunWriter
 
     writer = RunWriter(cfg, out_dir, overwrite) if out_dir is not None else None
@@ -115,7 +116,11 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
             for n in NODES:
                 row = recorders[n].next_row() if record else None
                 msg = nodes[n].tick(t_ns, peers[n], row, links=inboxes[n].links())
-                bus.publish(n, encode(msg), t_ns)
+                payload = encode(msg)
+                if tamper is not None:
+                    payload = tamper(n, t_ns, payload)
+                if payload is not None:
+                    bus.publish(n, payload, t_ns)
                 if record:
                     for ob in observers:
                         ob.on_row(n, row, nodes[n].columns)
