@@ -20,9 +20,11 @@ from dualtele.io.rundir import OutputError
 @click.option("--overwrite", is_flag=True, help="replace this node's outputs already in --out")
 @click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
               help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
+@click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
+              help="run the loop thread SCHED_FIFO at this priority (needs root or CAP_SYS_NICE); 0: normal")
 @user_errors
 def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
-         rerun_mode: str | None) -> None:
+         rerun_mode: str | None, rt_priority: int) -> None:
     """Run one node (master1, master2 or slave) of CONFIG as a real-time process over Zenoh.
 
     Start the three in any order; each waits for the other two (transport.start_timeout)
@@ -33,7 +35,7 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
     from dualtele.viz.rerun_log import node_logger
 
     cfg = load(config, overrides)
-    proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite)     # checks and clears this node's outputs
+    proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority)  # checks/clears this node's outputs
     if overwrite:
         (out / f"{proc.node}.rrd").unlink(missing_ok=True)
     logger = node_logger(cfg, proc.node, out, rerun_mode)      # None for off
@@ -56,7 +58,10 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
 @click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
               help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
 @user_errors
-def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, rerun_mode: str | None) -> None:
+@click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
+              help="run the loop thread SCHED_FIFO at this priority (needs root or CAP_SYS_NICE); 0: normal")
+def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, rerun_mode: str | None,
+           rt_priority: int) -> None:
     """Start the three nodes of CONFIG as processes, stream their logs, wait, and report.
 
     Ctrl-C stops all three (they still write their outputs)."""
@@ -79,7 +84,8 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     limit = cfg.transport.start_timeout + cfg.timing.duration * 3 + 60.0
     try:
-        with Launcher(config, out, overrides, extra_args=["--rerun", rerun_mode] if rerun_mode else [],
+        extra = (["--rerun", rerun_mode] if rerun_mode else []) + (["--rt-priority", str(rt_priority)] if rt_priority else [])
+        with Launcher(config, out, overrides, extra_args=extra,
                       env={RUN_ID_ENV: new_run_id()}) as la:      # one Rerun recording id for the three
             la.start_all()
             codes = la.wait(timeout=limit, should_stop=lambda: bool(interrupted))

@@ -39,7 +39,7 @@ from dualtele.messages.codec import encode
 from dualtele.messages.types import NODES
 from dualtele.transport.delay import channel_delay, seconds_to_ns
 
-SPIN_NS = 200_000          # sleep to 0.2 ms before a deadline, then spin
+SPIN_NS = 50_000           # sleep to 50 us before a deadline (1 us timer slack), then spin
 EXIT_OK = 0                # finished (also when the run diverged: that is a result)
 EXIT_PEER_TIMEOUT = 3      # a peer never appeared / no start agreement
 EXIT_STOPPED = 4           # a peer asked us to stop early (outputs written)
@@ -160,10 +160,11 @@ class NodeOutcome:
 
 class NodeProcess:
     def __init__(self, cfg: Experiment, node: str, out_dir: Path, overwrite: bool = False,
-                 observers=(), log=None):
+                 observers=(), log=None, rt_priority: int = 0):
         if node not in NODES:
             raise ValueError(node)
         self.cfg, self.node = cfg, node
+        self.rt_priority = rt_priority     # > 0: the loop thread runs SCHED_FIFO at this priority
         self.out = prepare_node_outputs(out_dir, node, overwrite)
         self.observers = list(observers)
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -175,6 +176,18 @@ class NodeProcess:
         if self.bus is not None and self.bus.epoch_ns is not None:
             t = (time.monotonic_ns() - self.bus.epoch_ns) * 1e-9
             self.log(f"{self.node}: peer {peer} {'is back' if alive else 'left'} at t = {t:.3f} s")
+
+    def _raise_priority(self) -> None:
+        """SCHED_FIFO for this (the loop's) thread only; Zenoh's threads, created at session
+        open, keep the normal policy. While the loop keeps up it sleeps most of each period;
+        when it falls behind it runs back to back and delays Zenoh's threads (and so the
+        messages): an option for an unloaded machine, off by default."""
+        if self.rt_priority <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (PermissionError, OSError) as e:
+            self.log(f"{self.node}: cannot raise to SCHED_FIFO {self.rt_priority} ({e}); normal priority")
 
     def _on_signal(self, signum, _frame) -> None:
         name = signal.Signals(signum).name
@@ -212,6 +225,7 @@ class NodeProcess:
             bus.epoch_ns = start.epoch_ns
             self.log(f"{node}: start agreed ({'shared clock' if start.same_clock else 'clock offset by one latency'}), "
                      f"t = 0 in {(start.epoch_ns - time.monotonic_ns()) / 1e6:.0f} ms")
+            self._raise_priority()
             stats = self._loop(core, dev, inbox, bus, start)
         finally:
             bus.close()
@@ -375,8 +389,9 @@ class NodeProcess:
         }
 
 
-def run_node(cfg: Experiment, node: str, out_dir: Path, overwrite: bool = False, observers=(), log=None) -> NodeOutcome:
-    return NodeProcess(cfg, CLI_NAMES.get(node, node), out_dir, overwrite, observers, log).run()
+def run_node(cfg: Experiment, node: str, out_dir: Path, overwrite: bool = False, observers=(), log=None,
+             rt_priority: int = 0) -> NodeOutcome:
+    return NodeProcess(cfg, CLI_NAMES.get(node, node), out_dir, overwrite, observers, log, rt_priority).run()
 
 
 def read_stats(out: Path, node: str) -> dict:

@@ -1,0 +1,251 @@
+#!/usr/bin/env python
+"""Benchmark of the three-process runtime on this machine.
+
+1. Baseline: a bare Zenoh publisher and subscriber (two processes, the same QoS as the state
+   stream, a message of the same size, paced like a node) -> raw one-way latency.
+2. The three nodes at 1 kHz (configs/smoke.yaml unless --config): loop period error (p50,
+   p99, max), deadline misses, the shim's delay error (send -> release, minus the configured
+   delay: our one-way overhead), and the delivered-delay error (send -> the first tick whose
+   controller sees the message, minus the configured delay).
+3. With --agreement: experiment 1 at 1 kHz (shortened), lock-step versus three processes:
+   NRMSE between their slave positions and between their F_e.
+
+Prints a table and the ratio of our one-way overhead to the raw Zenoh latency; --json writes
+every figure. Targets: p99 period error <= 0.5 ms, p99 delivered-delay error <= 2 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+MSG_BYTES = 104          # a master state message (header 24 B + 10 float64)
+
+
+def _free_base(n=3):
+    import random
+    import socket
+    rng = random.Random(uuid.uuid4().int)
+    for _ in range(200):
+        base = rng.randrange(20000, 60000)
+        ok = True
+        for i in range(n):
+            with socket.socket() as s:
+                try:
+                    s.bind(("127.0.0.1", base + i))
+                except OSError:
+                    ok = False
+        if ok:
+            return base
+    raise RuntimeError("no free port")
+
+
+def _stats_ms(a) -> dict:
+    a = np.asarray(a, dtype=float) * 1e3
+    if a.size == 0:
+        return {"n": 0}
+    return {"n": int(a.size), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max())}
+
+
+# ------------------------------------------------------------------ raw Zenoh baseline
+def _raw_config(listen=None, connect=None):
+    import zenoh
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(listen or []))
+    c.insert_json5("connect/endpoints", json.dumps(connect or []))
+    return c
+
+
+def raw_sub(endpoint: str, seconds: float) -> None:
+    import zenoh
+    lat = []
+
+    def cb(sample):
+        now = time.monotonic_ns()
+        sent = int.from_bytes(sample.payload.to_bytes()[:8], "little")
+        lat.append(now - sent)
+    s = zenoh.open(_raw_config(listen=[endpoint]))
+    try:
+        sub = s.declare_subscriber("bench/raw", cb)
+        print("ready", flush=True)
+        time.sleep(seconds)
+        sub.undeclare()
+    finally:
+        s.close()
+    a = np.asarray(lat[len(lat) // 10:], dtype=float) / 1e9     # skip the connection's first tenth
+    print(json.dumps({"n": len(lat), "latency_ms": _stats_ms(a)}), flush=True)
+
+
+def raw_pub(endpoint: str, seconds: float, rate: float) -> None:
+    import zenoh
+
+    from dualtele.runtime.realtime import wait_until
+    s = zenoh.open(_raw_config(connect=[endpoint]))
+    try:
+        pub = s.declare_publisher("bench/raw", congestion_control=zenoh.CongestionControl.DROP,
+                                  priority=zenoh.Priority.REAL_TIME, express=False,
+                                  reliability=zenoh.Reliability.BEST_EFFORT)
+        time.sleep(0.5)
+        period = int(1e9 / rate)
+        t0 = time.monotonic_ns()
+        pad = bytes(MSG_BYTES - 8)
+        for k in range(int(seconds * rate)):
+            wait_until(t0 + k * period)
+            pub.put(time.monotonic_ns().to_bytes(8, "little") + pad)
+        time.sleep(0.2)
+    finally:
+        s.close()
+
+
+def baseline(seconds: float, rate: float) -> dict:
+    ep = f"tcp/127.0.0.1:{_free_base(1)}"
+    me = [sys.executable, __file__]
+    sub = subprocess.Popen(me + ["--_raw-sub", ep, str(seconds + 2.5)], stdout=subprocess.PIPE, text=True,
+                           start_new_session=True)
+    pub = None
+    try:
+        assert sub.stdout.readline().strip() == "ready"
+        pub = subprocess.Popen(me + ["--_raw-pub", ep, str(seconds), str(rate)], start_new_session=True)
+        pub.wait(timeout=seconds + 30)
+        out, _ = sub.communicate(timeout=seconds + 30)
+        return json.loads(out.strip().splitlines()[-1])
+    finally:
+        for p in (pub, sub):
+            if p is not None and p.poll() is None:
+                os.killpg(p.pid, 9)
+                p.wait()
+
+
+# ------------------------------------------------------------------ three nodes
+def three_nodes(config: Path, overrides: list[str], out: Path, echo=None, rt_priority: int = 0) -> dict:
+    from dualtele.runtime.launcher import Launcher
+    sid = f"bench-{uuid.uuid4().hex[:8]}"
+    over = [f"transport.session_id={sid}", f"transport.base_port={_free_base()}", "output.figures=false"] + overrides
+    extra = ["--rt-priority", str(rt_priority)] if rt_priority else []
+    with Launcher(config, out, over, echo=echo or (lambda s: None), extra_args=extra) as la:
+        la.start_all()
+        codes = la.wait(timeout=600)
+        if la.running():
+            la.stop()
+    if any(c != 0 for c in codes.values()):
+        raise SystemExit(f"a node failed: {codes}")
+    return {n: json.loads((out / f"{n}.stats.json").read_text()) for n in ("m1", "m2", "slave")}
+
+
+def timing_figures(stats: dict) -> dict:
+    res = {"nodes": {}, "channels": {}}
+    for n, s in stats.items():
+        t = s["timing"]
+        pe = t["period_error_s"]
+        res["nodes"][n] = {"period_error_ms": {k: pe[k] * 1e3 for k in ("p50", "p99", "max")},
+                           "deadline_misses": t["deadline_misses"], "ticks": s["ticks"]}
+        for ch, c in s["channels"].items():
+            res["channels"][ch] = {
+                "configured_ms": c["configured_s"] * 1e3,
+                "shim_error_ms": {k: c["error"][k] * 1e3 for k in ("min", "p50", "p99", "max")},
+                "delivered_error_ms": {k: c["delivered_error"][k] * 1e3 for k in ("min", "p50", "p99", "max")},
+                "accepted": c["accepted"], "received": c["received"], "drops": c["drops"]}
+    return res
+
+
+# ------------------------------------------------------------------ agreement
+def agreement(duration: float, out: Path, rt_priority: int = 0) -> dict:
+    from dualtele.config import load_config
+    from dualtele.io.timeseries import read_timeseries, vec
+    from dualtele.runtime.lockstep import run
+    from dualtele.runtime.report import nrmse_between
+    cfg_path = ROOT / "configs" / "paper" / "exp1_1khz.yaml"
+    over = [f"timing.duration={duration}"]
+    cfg = load_config(cfg_path, over)
+    ls = run(cfg)
+    three_nodes(cfg_path, over, out, rt_priority=rt_priority)
+    rt = read_timeseries(out / "slave.csv")
+    lsd = ls.data["slave"]
+    res = {"config": str(cfg_path.relative_to(ROOT)), "duration_s": duration}
+    for name in ("x", "F_e"):
+        res[f"nrmse_{name}"] = nrmse_between(vec(rt, name), vec(lsd, name))
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", type=Path, default=ROOT / "configs" / "smoke.yaml")
+    ap.add_argument("--rate", type=float, default=1000.0, help="loop rate [Hz]")
+    ap.add_argument("--duration", type=float, default=10.0, help="three-node run length [s]")
+    ap.add_argument("--raw-seconds", type=float, default=5.0)
+    ap.add_argument("--agreement", action="store_true", help="also compare with the lock-step runner (exp1, 1 kHz)")
+    ap.add_argument("--agreement-duration", type=float, default=10.0)
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the node loops (0: normal)")
+    ap.add_argument("--json", type=Path, help="write all figures here")
+    ap.add_argument("--_raw-sub", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--_raw-pub", nargs=3, help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a._raw_sub:
+        return raw_sub(a._raw_sub[0], float(a._raw_sub[1]))
+    if a._raw_pub:
+        return raw_pub(a._raw_pub[0], float(a._raw_pub[1]), float(a._raw_pub[2]))
+
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
+    raw = baseline(a.raw_seconds, a.rate)
+    r = raw["latency_ms"]
+    print(f"raw Zenoh one-way latency ({raw['n']} msgs at {a.rate:g} Hz, {MSG_BYTES} B): "
+          f"p50 {r['p50']:.3f} ms, p99 {r['p99']:.3f} ms, max {r['max']:.2f} ms")
+    with tempfile.TemporaryDirectory(prefix="dualtele-bench-") as tmp:
+        stats = three_nodes(a.config, [f"timing.Ts={1 / a.rate}", f"timing.duration={a.duration}"], Path(tmp) / "rt",
+                            rt_priority=a.rt_priority)
+        fig = timing_figures(stats)
+        print(f"\nthree nodes at {a.rate:g} Hz for {a.duration:g} s ({a.config.name}, "
+              f"{'SCHED_FIFO ' + str(a.rt_priority) if a.rt_priority else 'normal priority'}):")
+        print(f"  {'node':6s} {'period error p50':>17s} {'p99':>8s} {'max':>8s}  misses / ticks")
+        for n, v in fig["nodes"].items():
+            pe = v["period_error_ms"]
+            print(f"  {n:6s} {pe['p50']:14.3f} ms {pe['p99']:8.3f} {pe['max']:8.2f}  {v['deadline_misses']} / {v['ticks']}")
+        print(f"  {'channel':10s} {'d':>6s} {'shim err p50':>13s} {'p99':>7s} {'max':>7s} {'delivered err p50':>18s} {'p99':>7s} {'max':>7s}")
+        for ch, c in sorted(fig["channels"].items()):
+            s, d = c["shim_error_ms"], c["delivered_error_ms"]
+            print(f"  {ch:10s} {c['configured_ms']:4.0f}ms {s['p50']:10.3f} ms {s['p99']:7.3f} {s['max']:7.2f} "
+                  f"{d['p50']:15.3f} ms {d['p99']:7.3f} {d['max']:7.2f}")
+        worst = {
+            "period_error_p50_ms": max(v["period_error_ms"]["p50"] for v in fig["nodes"].values()),
+            "period_error_p99_ms": max(v["period_error_ms"]["p99"] for v in fig["nodes"].values()),
+            "period_error_max_ms": max(v["period_error_ms"]["max"] for v in fig["nodes"].values()),
+            "deadline_misses": sum(v["deadline_misses"] for v in fig["nodes"].values()),
+            "delivered_error_p99_ms": max(c["delivered_error_ms"]["p99"] for c in fig["channels"].values()),
+            "shim_error_p50_ms": float(np.median([c["shim_error_ms"]["p50"] for c in fig["channels"].values()])),
+            "shim_error_p99_ms": max(c["shim_error_ms"]["p99"] for c in fig["channels"].values()),
+        }
+        ratio50 = worst["shim_error_p50_ms"] / r["p50"] if r["p50"] > 0 else float("nan")
+        ratio99 = worst["shim_error_p99_ms"] / r["p99"] if r["p99"] > 0 else float("nan")
+        print(f"\nworst over nodes/channels: period error p99 {worst['period_error_p99_ms']:.3f} ms "
+              f"(target <= 0.5), delivered-delay error p99 {worst['delivered_error_p99_ms']:.3f} ms (target <= 2)")
+        print(f"our one-way overhead (send stamp -> receipt, incl. the tick's compute before the put): "
+              f"p50 {worst['shim_error_p50_ms']:.3f} ms = {ratio50:.2f} x raw Zenoh p50; "
+              f"p99 {worst['shim_error_p99_ms']:.3f} ms = {ratio99:.2f} x raw p99")
+        result = {"raw": raw, "three_nodes": fig, "worst": worst, "overhead_ratio_p50": ratio50,
+                  "overhead_ratio_p99": ratio99, "rate_hz": a.rate, "duration_s": a.duration,
+                  "rt_priority": a.rt_priority, "load_average": os.getloadavg()[0]}
+        if a.agreement:
+            ag = agreement(a.agreement_duration, Path(tmp) / "agree", a.rt_priority)
+            print(f"\nagreement with the lock-step runner ({ag['config']}, {ag['duration_s']:g} s): "
+                  f"NRMSE x_s {ag['nrmse_x'] * 100:.3f} %, F_e {ag['nrmse_F_e'] * 100:.3f} % (bound 5 %)")
+            result["agreement"] = ag
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    if a.json:
+        a.json.write_text(json.dumps(result, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
