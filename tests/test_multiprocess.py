@@ -185,3 +185,72 @@ def test_node_rejects_bad_use(tmp_path):
     assert r.returncode == 2
     r = run_cli(["report", tmp_path / "nothing"], timeout=20)
     assert r.returncode == 2 and "no such run folder" in r.stdout and "Traceback" not in r.stdout
+
+
+@pytest.mark.timeout(90)
+def test_ctrl_c_stops_all_three_and_keeps_outputs(tmp_path):
+    """SIGINT to `dualtele launch` (a terminal's Ctrl-C): the three nodes stop early, still
+    write their outputs, and the exit codes say so."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from dualtele.runtime.launcher import cli_command
+    out = tmp_path / "run"
+    args = ["launch", str(SMOKE), "--out", str(out)]
+    for o in transport_overrides("sigint") + ["timing.duration=60", "output.figures=false"]:
+        args += ["--set", o]
+    p = subprocess.Popen([*cli_command(sys.executable), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, start_new_session=True)
+    try:
+        lines = []
+        for line in p.stdout:                      # bounded by the test timeout
+            lines.append(line)
+            if "start agreed" in line and sum("start agreed" in x for x in lines) == 3:
+                break
+        time.sleep(1.0)
+        os.kill(p.pid, signal.SIGINT)
+        rest, _ = p.communicate(timeout=45)
+        log = "".join(lines) + rest
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 128 + signal.SIGINT, log
+    stats = read_stats(out)
+    for n, s in stats.items():
+        assert s["exit"]["code"] == 128 + signal.SIGINT, (n, s["exit"])
+        assert 0 < s["ticks"] < s["ticks_planned"]
+        assert len(read_timeseries(out / f"{n}.csv")["t"]) == s["ticks"]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["runner"]["complete"] is False
+
+
+@pytest.mark.timeout(120)
+def test_agrees_with_lockstep_exp1(tmp_path):
+    """Experiment 1 (100 Hz, as in the paper; shortened to 8 s): three processes over Zenoh
+    against the lock-step runner of the same config. The delays (400 ms) are multiples of
+    the tick, so both see each message at the same tick unless transport + stall exceed a
+    tick; the slave positions and F_e agree within 5 % NRMSE (measured: ~0.3 %)."""
+    from dualtele.config import load_config
+    from dualtele.io.timeseries import vec
+    from dualtele.runtime.lockstep import run
+    from dualtele.runtime.report import nrmse_between
+    from mp_helpers import ROOT
+    cfg_path = ROOT / "configs" / "paper" / "exp1.yaml"
+    over = ["timing.duration=8", "output.figures=false"]
+    ls = run(load_config(cfg_path, over))
+    out = tmp_path / "run"
+    with nodes(out, transport_overrides("agree") + over, config=cfg_path) as la:
+        la.start_all()
+        codes = la.wait(timeout=80)
+        log = "\n".join(la.log)
+    assert codes == {"slave": 0, "m1": 0, "m2": 0}, log
+    rt = read_timeseries(out / "slave.csv")
+    assert len(rt["t"]) == len(ls.data["slave"]["t"])
+    for name in ("x", "F_e"):
+        e = nrmse_between(vec(rt, name), vec(ls.data["slave"], name))
+        print(f"exp1 three-process vs lock-step NRMSE {name}: {e * 100:.3f} %")
+        assert e is not None and e <= 0.05
