@@ -15,6 +15,7 @@ controller's own clock period; no delay value is used.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -39,8 +40,7 @@ class SlaveParams:
         return cls(alpha, s.impedance.M, s.impedance.B, s.impedance.K, s.K_slid, s.phi, Ts, s.torque_limit)
 
 
-@dataclass(frozen=True, slots=True)
-class SlaveCtlState:
+class SlaveCtlState(NamedTuple):
     int_e: np.ndarray      # (2,) m s
     int_fe: np.ndarray     # (2,) N s
 
@@ -49,8 +49,7 @@ class SlaveCtlState:
         return cls(np.zeros(2), np.zeros(2))
 
 
-@dataclass(frozen=True, slots=True)
-class Reference:
+class Reference(NamedTuple):
     """What the slave received from the masters (zeros until a first message arrives)."""
     x_m1: np.ndarray
     xd_m1: np.ndarray
@@ -60,8 +59,7 @@ class Reference:
     A_m2: np.ndarray
 
 
-@dataclass(frozen=True, slots=True)
-class SlaveOut:
+class SlaveOut(NamedTuple):
     tau: np.ndarray
     a_s: np.ndarray
     x_sd: np.ndarray       # eq. 4 as the slave sees it

@@ -6,7 +6,7 @@ function of its arguments. Positions are measured from the home pose's tip posit
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -16,8 +16,7 @@ from dualtele.config import Arm
 GRAVITY = 9.81  # m/s^2
 
 
-@dataclass(frozen=True, slots=True)
-class Terms:
+class Terms(NamedTuple):
     """Task-space quantities at one state: tip position/velocity (from home), J, Jdot qd, M, h."""
     x: np.ndarray       # (2,) m, relative to the home tip position
     xd: np.ndarray      # (2,) m/s

@@ -8,14 +8,12 @@ no-op: its time passes by itself).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 
-@dataclass(frozen=True, slots=True)
-class Observation:
+class Observation(NamedTuple):
     q: np.ndarray          # (2,) rad, joint encoders
     qd: np.ndarray         # (2,) rad/s
     x: np.ndarray          # (2,) m, measured tip position relative to home (with sensor noise)
@@ -23,8 +21,7 @@ class Observation:
     force: np.ndarray      # (2,) N: master: hand force sensor (if fitted); slave: environment force F_e
 
 
-@dataclass(frozen=True, slots=True)
-class Truth:
+class Truth(NamedTuple):
     """What only a simulation knows, for logging and metrics (never fed to a controller)."""
     x: np.ndarray
     xd: np.ndarray

@@ -8,15 +8,14 @@ Semi-implicit Euler over `substeps` steps with the command held (zero-order hold
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from dualtele.devices.arm import ArmModel, Terms, inv2
 
 
-@dataclass(frozen=True, slots=True)
-class PlantState:
+class PlantState(NamedTuple):
     q: np.ndarray
     qd: np.ndarray
     xdd: np.ndarray      # tip acceleration of the last substep

@@ -6,14 +6,14 @@ sampled-data caution in docs/control.md). Pure step over (previous velocity, fil
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 
-@dataclass(frozen=True, slots=True)
-class DiffState:
+class DiffState(NamedTuple):
     v_prev: np.ndarray
     a: np.ndarray
     started: bool = False

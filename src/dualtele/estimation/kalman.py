@@ -15,6 +15,7 @@ With gain "steady" the gain is the converged (DARE) one, computed once at start-
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import predict as kf_predict
@@ -36,8 +37,7 @@ class ObserverModel:
     P0: np.ndarray         # (4, 4) initial covariance (recursive filter)
 
 
-@dataclass(frozen=True)
-class ObserverState:
+class ObserverState(NamedTuple):
     X: np.ndarray                 # (4, 2): columns are the x and y axes
     P: tuple | None = None        # per-axis covariances (recursive filter only)
 

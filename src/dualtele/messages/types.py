@@ -7,15 +7,14 @@ delayed on purpose).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 NODES = ("m1", "m2", "slave")
 
 
-@dataclass(frozen=True, slots=True)
-class MasterState:
+class MasterState(NamedTuple):
     sender: str            # "m1" | "m2"
     seq: int               # 1, 2, ... per sender
     t_send_ns: int         # sender's experiment clock at publication [ns]
@@ -28,8 +27,7 @@ class MasterState:
     FIELDS = ("x", "xd", "acc", "a_model", "f_h")
 
 
-@dataclass(frozen=True, slots=True)
-class SlaveState:
+class SlaveState(NamedTuple):
     sender: str            # "slave"
     seq: int
     t_send_ns: int
