@@ -123,19 +123,25 @@ def check_run_folder(out: Path, every: int, signals: str, data: dict | None = No
                 st = stats[node]["channels"][f"{peer}->{node}"]
                 assert got.min() >= st["configured_s"] - 1e-9
                 assert got.max() <= st["max"] + 1e-9
-                assert np.median(got) == pytest.approx(st["p50"], abs=5e-3)
+                # per row the newest message's delay (a sample of the per-message figures)
+                assert st["configured_s"] <= np.median(got) <= st["p99"] + 1e-9
         period = ents[f"{node}/timing/period"]["v"]
         assert np.isnan(period[0]) and np.all(period[1:] > 0)
-        if stats is not None:              # the loop's own tick-to-tick periods
+        if stats is not None and every == 1:   # every tick logged: exactly the loop's periods
             tp = stats[node]["timing"]["period_s"]
-            assert period[1:].max() <= tp["max"] + 1e-9
-            assert np.median(period[1:]) == pytest.approx(tp["p50"], rel=0.2)
+            assert len(period) - 1 == tp["n"]
+            assert np.percentile(period[1:], 50) == pytest.approx(tp["p50"], abs=1e-9)
+            assert period[1:].max() == pytest.approx(tp["max"], abs=1e-9)
     assert len(rec_ids) == 1, rec_ids
     return rec_ids.pop()
 
 
 # ---------------------------------------------------------------- lock-step
-def test_lockstep_save_decimated(tmp_path):
+@pytest.mark.parametrize("api", ["send_record_batch", "send_columns"])
+def test_lockstep_save_decimated(tmp_path, monkeypatch, api):
+    import rerun as rr
+    if api == "send_columns":       # the fallback for an SDK without record batches
+        monkeypatch.delattr(rr.RecordingStream, "send_record_batch")
     cfg = short_cfg(mode="save", rate=250.0)
     every = decimation(250.0, cfg.timing.Ts)
     assert every == 4
@@ -144,6 +150,8 @@ def test_lockstep_save_decimated(tmp_path):
     assert logger.rows_logged == {n: 251 for n in NODES}
     rid = check_run_folder(tmp_path, every, "plots", res.data, res.metrics["channels"])
     assert rid == logger.recording_id and rid.startswith(cfg.hash())
+    summary = json.loads((tmp_path / "slave.rerun.json").read_text())
+    assert summary["api"] == api and summary["recording_id"] == rid and summary["rows_logged"] == 251
 
 
 def test_lockstep_save_all_signals_with_output_decimation(tmp_path):
@@ -187,9 +195,10 @@ def test_stagger_sends_at_most_one_signal_per_row(tmp_path, monkeypatch):
         logger.on_row("slave", row, SLAVE_COLUMNS)
         assert len(calls) - before <= 1
         before = len(calls)
-    n_series = len(logger.logs["slave"].series)
-    # batches of flush_every = 0.25 s at 1 kHz: each signal is sent about 3000 / 250 times
-    assert 11 * n_series <= len(calls) <= 13 * n_series
+    log = logger.logs["slave"]
+    assert log.n_groups == math.ceil(len(log.series) / cfg.rerun.per_send) > 1
+    # batches of flush_every = 0.25 s at 1 kHz: each group is sent about 3000 / 250 times
+    assert 11 * log.n_groups <= len(calls) <= 13 * log.n_groups
     logger.close()
     _, _, ents = read_rrd(tmp_path / "slave.rrd")
     assert all(len(d["v"]) == 3000 for d in ents.values())

@@ -297,6 +297,8 @@ class RerunCfg(Strict):
                     "recorded rows); 0: every recorded row", ge=0)
     flush_every: float = Q(0.25, "s", "rows are buffered and sent in batches covering this much experiment "
                            "time per signal (live views lag by up to this much)", gt=0, le=10)
+    per_send: int = Q(4, "-", "signals sent together in one call; the groups' batches go out on different "
+                      "ticks, so no tick pays for more than one call", ge=1, le=1000)
     signals: Literal["plots", "all"] = Q(
         "plots", "-", "plots: the signals of the paper-style views (positions, forces, S, delays, loop "
         "period); all: every column of the node's time series as well")

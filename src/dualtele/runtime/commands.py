@@ -37,7 +37,8 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
     cfg = load(config, overrides)
     proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority)  # checks/clears this node's outputs
     if overwrite:
-        (out / f"{proc.node}.rrd").unlink(missing_ok=True)
+        for f in (f"{proc.node}.rrd", f"{proc.node}.rerun.json"):
+            (out / f).unlink(missing_ok=True)
     logger = node_logger(cfg, proc.node, out, rerun_mode)      # None for off
     if logger is not None:
         proc.observers.append(logger)

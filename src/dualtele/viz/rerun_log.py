@@ -160,11 +160,22 @@ class NodeLog:
     """Buffer and staggered batch sender of one node's series into one RecordingStream."""
 
     def __init__(self, rec, node: str, columns, series: list[Series], Ts: float, every: int,
-                 batch_rows: int, derive: str):
+                 batch_rows: int, derive: str, per_send: int = 4):
         import rerun as rr
         self.rr, self.rec, self.node = rr, rec, node
         self.series = series
         self.n_series = len(series)
+        # series sent together in one call (one Arrow record batch, one column per entity)
+        per_send = max(1, per_send)
+        self.groups = [list(range(i, min(i + per_send, self.n_series))) for i in range(0, self.n_series, per_send)]
+        self.n_groups = len(self.groups)
+        self._schemas = None
+        self.use_batches = hasattr(rec, "send_record_batch")
+        if self.use_batches:
+            import pyarrow as pa
+            self.pa = pa
+            self._schemas = [pa.schema([pa.field("t", pa.duration("ns")), pa.field("wall", pa.timestamp("ns"))]
+                                       + [_scalar_field(pa, series[i].path) for i in g]) for g in self.groups]
         self.every = every
         self.Ts = Ts
         self.derive = derive                                     # "rows" or "external"
@@ -178,14 +189,14 @@ class NodeLog:
             if all(SEQ_COLUMN[(node, p)] in columns.slices for p in PEERS[node]) else None
         self.external = np.full(self.n_derived, np.nan)
         self.batch = max(1, batch_rows)
-        self.stride = max(1, self.batch // self.n_series)
-        self.cap = 2 * max(self.batch, self.n_series * self.stride) + 4
+        self.stride = max(1, self.batch // self.n_groups)          # rows between two sends
+        self.cap = 2 * max(self.batch, self.n_groups * self.stride) + 4
         self.buf = np.empty((self.n_series, self.cap))
         self.t_ns = np.empty(self.cap, dtype=np.int64)
         self.wall_ns = np.empty(self.cap, dtype=np.int64)
         self.base = 0                 # absolute row index of buf[:, 0]
         self.n = 0                    # absolute rows buffered so far
-        self.sent = [0] * self.n_series
+        self.sent = [0] * self.n_groups  # absolute rows sent so far, per group
         self.next = 0                 # round-robin pointer
         self.since = 0                # rows since the last send
         self.count = 0                # rows offered (before decimation)
@@ -238,7 +249,7 @@ class NodeLog:
         if self.since >= self.stride:
             self.since = 0
             self._send(self.next)
-            self.next = (self.next + 1) % self.n_series
+            self.next = (self.next + 1) % self.n_groups
 
     def set_external(self, values: dict) -> None:
         for k, name in enumerate(self.dnames):
@@ -247,24 +258,32 @@ class NodeLog:
                 self.external[k] = v
 
     # -- sending
-    def _send(self, i: int) -> None:
-        a, b = self.sent[i] - self.base, self.n - self.base
+    def _send(self, g: int) -> None:
+        """Send group g's rows not sent yet: one call for all of its series."""
+        a, b = self.sent[g] - self.base, self.n - self.base
         if b <= a:
             return
-        rr = self.rr
-        self.rec.send_columns(
-            self.series[i].path,
-            indexes=[rr.TimeColumn("t", duration=self.t_ns[a:b].view("timedelta64[ns]")),
-                     rr.TimeColumn("wall", timestamp=self.wall_ns[a:b].view("datetime64[ns]"))],
-            columns=rr.Scalars.columns(scalars=self.buf[i, a:b]))
-        self.sent[i] = self.n
+        t = self.t_ns[a:b].view("timedelta64[ns]")
+        wall = self.wall_ns[a:b].view("datetime64[ns]")
+        if self.use_batches:
+            pa = self.pa
+            arrays = [pa.array(t), pa.array(wall)] + [pa.array(self.buf[i, a:b]) for i in self.groups[g]]
+            self.rec.send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=self._schemas[g]),
+                                       index=["t", "wall"])
+        else:                      # an SDK without record batches: one send_columns per series
+            rr = self.rr
+            idx = [rr.TimeColumn("t", duration=t), rr.TimeColumn("wall", timestamp=wall)]
+            for i in self.groups[g]:
+                self.rec.send_columns(self.series[i].path, indexes=idx,
+                                      columns=rr.Scalars.columns(scalars=self.buf[i, a:b]))
+        self.sent[g] = self.n
 
     def _compact(self) -> None:
         # free at least half the buffer: send the series furthest behind until they are past it
         half = self.base + self.cap // 2
-        for i in sorted(range(self.n_series), key=lambda i: self.sent[i]):
-            if self.sent[i] < half:
-                self._send(i)
+        for g in sorted(range(self.n_groups), key=lambda g: self.sent[g]):
+            if self.sent[g] < half:
+                self._send(g)
         lo = min(self.sent)
         k = lo - self.base
         m = self.n - lo
@@ -274,8 +293,18 @@ class NodeLog:
         self.base = lo
 
     def close(self) -> None:
-        for i in range(self.n_series):
-            self._send(i)
+        for g in range(self.n_groups):
+            self._send(g)
+
+
+def _scalar_field(pa, path: str):
+    """An Arrow field that Rerun reads as `Scalars:scalars` of the entity `path` (the same
+    metadata `send_columns(path, ..., rr.Scalars.columns(...))` produces)."""
+    entity = "/" + path.lstrip("/")
+    return pa.field(f"{entity}:Scalars:scalars", pa.float64(), metadata={
+        "rerun:entity_path": entity, "rerun:archetype": "rerun.archetypes.Scalars",
+        "rerun:component": "Scalars:scalars", "rerun:component_type": "rerun.components.Scalar",
+        "rerun:kind": "data"})
 
 
 def _colour(key: str | None) -> str | None:
@@ -319,7 +348,9 @@ class RerunLogger:
         self.recs: dict = {}
         self._spawned = False
         self._closed = False
-        self.send_s = 0.0        # time spent in on_row (for the benchmarks)
+        self.send_s = 0.0        # time spent in on_row and close (for the benchmarks)
+        self.cost_ns: dict[str, list[int]] = {}     # node -> duration of each on_row call
+        self.close_s: dict[str, float] = {}
 
     def _stream(self, node: str):
         import rerun as rr
@@ -347,7 +378,8 @@ class RerunLogger:
         logged_rate = 1.0 / (self.row_period * self.every)
         batch = max(1, int(round(self.rc.flush_every * logged_rate)))
         self.logs[node] = NodeLog(rec, node, columns, node_series(node, columns, self.rc.signals),
-                                  self.cfg.timing.Ts, self.every, batch, self.derive)
+                                  self.cfg.timing.Ts, self.every, batch, self.derive, self.rc.per_send)
+        self.cost_ns[node] = []
 
     def on_row(self, node: str, row: np.ndarray, columns) -> None:
         log = self.logs.get(node)
@@ -356,9 +388,11 @@ class RerunLogger:
                 return
             self.prepare(node, columns)
             log = self.logs[node]
-        t0 = time.perf_counter()
+        t0 = time.perf_counter_ns()
         log.on_row(row)
-        self.send_s += time.perf_counter() - t0
+        dt = time.perf_counter_ns() - t0
+        self.cost_ns[node].append(dt)
+        self.send_s += dt * 1e-9
 
     def on_timing(self, node: str, values: dict) -> None:
         """Measured timing of a node's latest tick: `delay/<peer>` [s], `period` [s]."""
@@ -370,13 +404,35 @@ class RerunLogger:
         if self._closed:
             return
         self._closed = True
-        t0 = time.perf_counter()
-        for log in self.logs.values():
+        for node, log in self.logs.items():
+            t0 = time.perf_counter()
             log.close()
-        for rec in self.recs.values():
+            rec = self.recs[node]
             rec.flush()
             rec.disconnect()
-        self.send_s += time.perf_counter() - t0
+            self.close_s[node] = time.perf_counter() - t0
+            self.send_s += self.close_s[node]
+        if self.run_dir is not None and self.run_dir.is_dir():
+            from dualtele.io.rundir import write_json_atomic
+            for node in self.logs:
+                write_json_atomic(self.run_dir / f"{node}.rerun.json", self.summary(node))
+
+    def summary(self, node: str) -> dict:
+        """Recording id, what was logged, and what it cost the node's loop."""
+        c = np.asarray(self.cost_ns.get(node, []), dtype=float) / 1e3
+        lg = self.logs[node]
+        out = {"recording_id": self.recording_id, "application_id": APP_ID, "mode": self.mode,
+               "node": node, "series": len(lg.series), "rows_offered": lg.count,
+               "rows_logged": lg.rows_logged, "decimation": self.every, "batch_rows": lg.batch,
+               "sends_per_batch": lg.n_groups, "rows_between_sends": lg.stride,
+               "api": "send_record_batch" if lg.use_batches else "send_columns",
+               "on_row_us": ({"mean": float(c.mean()), "p50": float(np.percentile(c, 50)),
+                              "p99": float(np.percentile(c, 99)), "max": float(c.max())} if c.size else None),
+               "close_s": self.close_s.get(node)}
+        if self.mode == "save" and self.run_dir is not None:
+            f = self.run_dir / f"{node}.rrd"
+            out["file_bytes"] = f.stat().st_size if f.exists() else None
+        return out
 
     @property
     def rows_logged(self) -> dict[str, int]:
@@ -415,6 +471,7 @@ def remove_recordings(run_dir: Path) -> None:
     """Delete the nodes' .rrd files of an earlier run in run_dir (on --overwrite)."""
     for n in NODES:
         (Path(run_dir) / f"{n}.rrd").unlink(missing_ok=True)
+        (Path(run_dir) / f"{n}.rerun.json").unlink(missing_ok=True)
 
 
 def make_logger(cfg, run_dir: Path | None = None, mode: str | None = None, rec_id: str | None = None,
