@@ -180,6 +180,18 @@ def agreement(duration: float, out: Path, rt_priority: int = 0) -> dict:
     return res
 
 
+# ------------------------------------------------------------------ Rerun logging cost
+def rerun_cost(rate: float, duration: float) -> dict:
+    """The three nodes with --rerun off and --rerun save (scripts/bench_rerun.py): the logger's
+    own cost per tick and the loops' work, lateness and deadline misses in both runs."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import bench_rerun
+    b = bench_rerun.bench_realtime(duration=duration, Ts=1 / rate)
+    print()
+    bench_rerun._print_realtime(b)
+    return b
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", type=Path, default=ROOT / "configs" / "smoke.yaml")
@@ -190,6 +202,7 @@ def main() -> None:
     ap.add_argument("--agreement-duration", type=float, default=10.0)
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the node loops (0: normal)")
     ap.add_argument("--json", type=Path, help="write all figures here")
+    ap.add_argument("--rerun", action="store_true", help="also measure the Rerun logging cost (off vs save)")
     ap.add_argument("--_raw-sub", nargs=2, help=argparse.SUPPRESS)
     ap.add_argument("--_raw-pub", nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -242,6 +255,8 @@ def main() -> None:
             print(f"\nagreement with the lock-step runner ({ag['config']}, {ag['duration_s']:g} s): "
                   f"NRMSE x_s {ag['nrmse_x'] * 100:.3f} %, F_e {ag['nrmse_F_e'] * 100:.3f} % (bound 5 %)")
             result["agreement"] = ag
+    if a.rerun:
+        result["rerun"] = rerun_cost(a.rate, a.duration)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     if a.json:
         a.json.write_text(json.dumps(result, indent=1) + "\n")

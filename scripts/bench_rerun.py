@@ -88,12 +88,30 @@ def _launch(out: Path, Ts: float, duration: float, mode: str, base_port: int) ->
                           timeout=duration * 4 + 120).returncode
 
 
-def bench_realtime(duration: float = 5.0, Ts: float = 0.001, base_port: int = 7811) -> dict:
+def _free_base_port(n: int = 3) -> int:
+    import random
+    import socket
+    for _ in range(200):
+        base = random.randrange(20000, 60000)
+        free = True
+        for i in range(n):
+            with socket.socket() as so:
+                try:
+                    so.bind(("127.0.0.1", base + i))
+                except OSError:
+                    free = False
+                    break
+        if free:
+            return base
+    raise RuntimeError("no free ports")
+
+
+def bench_realtime(duration: float = 5.0, Ts: float = 0.001) -> dict:
     out: dict = {"Ts_s": Ts, "duration_s": duration, "conditions": _load(), "runs": {}}
     with tempfile.TemporaryDirectory(prefix="bench-rerun-rt-") as tmp:
-        for i, mode in enumerate(("off", "save")):
+        for mode in ("off", "save"):
             d = Path(tmp) / mode
-            rc = _launch(d, Ts, duration, mode, base_port + 10 * i)
+            rc = _launch(d, Ts, duration, mode, _free_base_port())
             r: dict = {"exit": rc, "nodes": {}}
             for n in NODES:
                 sp = d / f"{n}.stats.json"
