@@ -21,6 +21,7 @@ and the outputs are still written).
 from __future__ import annotations
 
 import ctypes
+from array import array
 import json
 import os
 import signal
@@ -178,10 +179,10 @@ class NodeProcess:
             self.log(f"{self.node}: peer {peer} {'is back' if alive else 'left'} at t = {t:.3f} s")
 
     def _raise_priority(self) -> None:
-        """SCHED_FIFO for this (the loop's) thread only; Zenoh's threads, created at session
-        open, keep the normal policy. While the loop keeps up it sleeps most of each period;
-        when it falls behind it runs back to back and delays Zenoh's threads (and so the
-        messages): an option for an unloaded machine, off by default."""
+        """SCHED_FIFO for this thread, before the Zenoh session opens, so that Zenoh's threads
+        (which deliver the peers' messages) inherit it: raising only the loop thread starves
+        them on a loaded machine. While the loop keeps up it sleeps most of each period; the
+        kernel's real-time throttling bounds the rest. Off by default (needs privileges)."""
         if self.rt_priority <= 0:
             return
         try:
@@ -212,6 +213,7 @@ class NodeProcess:
         inbox = make_inbox(cfg, node)
         self.bus = bus = ZenohBus(cfg, node, inbox, on_peer=self.on_peer)
         try:
+            self._raise_priority()     # before the session: Zenoh's threads inherit it
             bus.open()
             self.log(f"{node}: session {cfg.transport.session_id!r} open; waiting for the peers")
             try:
@@ -225,7 +227,6 @@ class NodeProcess:
             bus.epoch_ns = start.epoch_ns
             self.log(f"{node}: start agreed ({'shared clock' if start.same_clock else 'clock offset by one latency'}), "
                      f"t = 0 in {(start.epoch_ns - time.monotonic_ns()) / 1e6:.0f} ms")
-            self._raise_priority()
             stats = self._loop(core, dev, inbox, bus, start)
         finally:
             bus.close()
@@ -259,7 +260,7 @@ class NodeProcess:
         check = _divergence_check(cfg, node, core.columns)
         peers_names = [p for p in NODES if p != node]
         last_seq = {p: 0 for p in peers_names}
-        delivered = {p: [] for p in peers_names}
+        delivered = {p: array("q") for p in peers_names}     # compact: one int64 per new sample
         starts = np.zeros(n_ticks + 1, dtype=np.int64)
         ends = np.zeros(n_ticks + 1, dtype=np.int64)
         epoch = start.epoch_ns
