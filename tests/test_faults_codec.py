@@ -24,7 +24,7 @@ VALIDATE = make_validator(SAFETY)
 LIMIT = {"x": SAFETY.max_position, "xd": SAFETY.max_velocity, "acc": SAFETY.max_acceleration,
          "a_model": SAFETY.max_acceleration, "f_h": SAFETY.max_force, "f_e": SAFETY.max_force}
 DECODE_REASONS = {"size", "magic", "version", "reserved", "kind", "sender", "nonfinite"}
-SEQ_REASONS = {"duplicate", "reordered"}
+SEQ_REASONS = {"duplicate", "reordered", "timestamp"}     # inbox checks: order, and a sane send stamp
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 small = st.floats(-0.5, 0.5, allow_nan=False)

@@ -21,6 +21,9 @@ from dualtele.messages.types import Message
 from dualtele.transport.delay import DelayLine
 
 
+STAMP_WINDOW_NS = 86_400 * 10**9   # a send stamp more than a day from its release is garbage
+
+
 @dataclass
 class PeerChannel:
     peer: str
@@ -76,6 +79,9 @@ class Inbox:
             if reason:
                 ch.drops[reason] += 1
                 return
+        if not -STAMP_WINDOW_NS <= release_ns - msg.t_send_ns <= STAMP_WINDOW_NS:
+            ch.drops["timestamp"] += 1            # garbage send stamp (not a clock offset between hosts)
+            return
         if ch.latest is not None and msg.seq <= ch.latest.seq:
             ch.drops["duplicate" if msg.seq == ch.latest.seq else "reordered"] += 1
             return
