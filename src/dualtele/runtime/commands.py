@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from pathlib import Path
@@ -48,7 +49,12 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
         if logger is not None:
             logger.close()
     click.echo(outcome.message, err=True)
-    sys.exit(outcome.exit_code)
+    # Every output is closed and complete here (CSV, stats, .rrd flushed, Zenoh session
+    # closed); skip the interpreter's teardown, which took 0.5-1.5 s (rerun, zenoh, pinocchio
+    # finalisers) and would break the "all nodes stop within 1 s" promise of docs/faults.md.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(outcome.exit_code)
 
 
 @click.command()
@@ -58,9 +64,9 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
 @click.option("--overwrite", is_flag=True, help="replace a run already in --out")
 @click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
               help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
-@user_errors
 @click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
               help="run the loop thread SCHED_FIFO at this priority (needs root or CAP_SYS_NICE); 0: normal")
+@user_errors
 def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, rerun_mode: str | None,
            rt_priority: int) -> None:
     """Start the three nodes of CONFIG as processes, stream their logs, wait, and report.
