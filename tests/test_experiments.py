@@ -110,3 +110,13 @@ def test_validate_accepts_every_shipped_config():
     for path in ALL_CONFIGS:
         p = dualtele("validate", path)
         assert p.returncode == 0, (path, p.stderr)
+
+
+def test_docs_config_reference_lists_every_field():
+    """docs/config.md is generated from the schema (`dualtele schema --markdown`): keep it current."""
+    from conftest import ROOT
+    from dualtele.config import schema_markdown
+    doc = (ROOT / "docs" / "config.md").read_text()
+    missing = [line.split("|")[1].strip() for line in schema_markdown().splitlines()
+               if line.startswith("| `") and line.split("|")[1].strip() not in doc]
+    assert not missing, f"regenerate docs/config.md; missing {missing[:5]}"

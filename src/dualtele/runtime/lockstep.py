@@ -101,7 +101,9 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
                      else _memory_recorder(nodes[n].columns, n_ticks // dec + 2)) for n in NODES}
     checks = {n: DivergenceCheck(cfg, n, nodes[n].columns) for n in NODES}
     bar = None
-    if progress and n_ticks * 20e-6 > 3.0:       # only for runs longer than a few seconds
+    # a bar only for runs expected to take more than a few seconds (~0.15 ms a tick plus
+    # ~0.03 ms a physics substep on this project's reference machine)
+    if progress and n_ticks * (150e-6 + 30e-6 * cfg.timing.substeps) > 3.0:
         from tqdm import tqdm
         bar = tqdm(total=n_ticks, unit="tick", desc=cfg.name, mininterval=0.5)
     diverged = None
