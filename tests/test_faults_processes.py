@@ -6,8 +6,9 @@ which node died and how. Every test is bounded and reaps its process groups.
 Tolerances (loaded 2-core host, 10-50 ms stalls):
 - STOP_S = 1.0 s is the requirement itself; a node needs ~0.1-0.3 s (end of tick, last CSV
   chunk, stats, Zenoh close, interpreter exit), so the margin covers several stalls.
-- DETECT_S = 0.25 s for SIGKILL detection: the liveliness DELETE arrives in ~5-10 ms (the
-  socket closes), the node acts at its next tick (10 ms here); the rest is stall margin.
+- DETECT_S = 0.3 s for SIGKILL detection: the liveliness DELETE arrived 17-125 ms after the
+  kill in 9 measured trials, and whatever it does the arrival-gap watchdog fires at
+  safety.stale_gap (0.2 s) + one tick (10 ms); the rest is stall margin.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from mp_helpers import SMOKE, nodes, transport_overrides
 
 pytestmark = pytest.mark.multiprocess
 STOP_S = 1.0
-DETECT_S = 0.25
+DETECT_S = 0.3
 RUN = ["timing.duration=8", "output.figures=false", "limits.warmup=0.3"]
 
 
