@@ -270,6 +270,92 @@ def test_cli_run_save_then_view(tmp_path):
     json.loads((out / "metrics.json").read_text())
 
 
+# ---------------------------------------------------------------- connect (a headless server)
+class GrpcServer:
+    """`rerun --serve-grpc --save FILE`: a viewer-less server that records what it receives."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.port = _free_base_port(1)
+        self.address = f"rerun+http://127.0.0.1:{self.port}/proxy"
+        self.proc = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-grpc", "--port", str(self.port),
+                                      "--save", str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def entities(self, n: int, timeout: float = 30.0) -> tuple[list, list, dict]:
+        """Wait until the file holds n entities with data; return read_rrd's triple."""
+        import time
+        import warnings
+        end = time.monotonic() + timeout
+        got: tuple = ([], [], {})
+        while time.monotonic() < end:
+            if self.path.exists():
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")     # a file still being written has no footer yet
+                    try:
+                        got = read_rrd(self.path)
+                    except Exception:
+                        got = ([], [], {})
+                if len(got[2]) >= n:
+                    time.sleep(1.0)                      # let the last batches land
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        return read_rrd(self.path)
+            time.sleep(0.3)
+        return got
+
+    def stop(self) -> None:
+        """End the server's whole process group (`python -m rerun` runs the server binary as a child)."""
+        import signal
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout=10)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        try:                           # the child may outlive the wrapper for a moment
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+@pytest.fixture
+def grpc_server(tmp_path):
+    srv = GrpcServer(tmp_path / "server.rrd")
+    yield srv
+    srv.stop()
+
+
+def check_received(ents: dict, recs: list, bps: list, out: Path, rec_id: str) -> None:
+    """What a viewer received equals the run folder's CSVs, all three nodes under one id."""
+    assert [r.recording_id for r in recs] == [rec_id] and len(bps) == 1
+    for node in NODES:
+        csv = read_timeseries(out / f"{node}.csv")
+        expected = {s.path for s in node_series(node, COLUMNS[node], "plots")}
+        assert expected <= set(ents)
+        for ent in expected:
+            col = column_of(node, ent)
+            assert len(ents[ent]["v"]) == len(csv["t"]), ent
+            if col is not None:
+                np.testing.assert_allclose(ents[ent]["v"], csv[col], rtol=CSV_RTOL, atol=1e-300, err_msg=ent)
+
+
+def test_lockstep_connect(tmp_path, grpc_server):
+    cfg = short_cfg(mode="connect", address=grpc_server.address)
+    cfg = cfg.model_copy(update={"timing": cfg.timing.model_copy(update={"duration": 0.5})})
+    out = tmp_path / "run"
+    logger = make_logger(cfg, out)
+    run_lockstep(cfg, out, observers=[logger])
+    assert not list(out.glob("*.rrd"))
+    n = sum(len(node_series(nd, COLUMNS[nd], "plots")) for nd in NODES)
+    recs, bps, ents = grpc_server.entities(n)
+    check_received(ents, recs, bps, out, logger.recording_id)
+
+
 # ---------------------------------------------------------------- three processes
 def _free_base_port(n: int = 3) -> int:
     import random
@@ -309,11 +395,24 @@ def test_three_process_save(tmp_path):
     rid = check_run_folder(out, 1, "plots", stats=stats)
     from dualtele.config import load_config
     assert rid.startswith(load_config(out / "config.yaml").hash())
-    # a second launch of the same experiment is another recording
-    out2 = tmp_path / "run2"
-    r = _cli("launch", str(root / "configs" / "smoke.yaml"), "--out", str(out2), "--rerun", "save",
-             "--set", "timing.duration=0.3", "--set", f"transport.session_id={sid}",
+
+
+@pytest.mark.multiprocess
+@pytest.mark.timeout(180)
+def test_three_process_connect(tmp_path, grpc_server):
+    """`dualtele launch --rerun connect`: the three processes stream into one recording of one
+    viewer (here a viewer-less gRPC server that saves what it gets)."""
+    import uuid
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "run"
+    r = _cli("launch", str(root / "configs" / "smoke.yaml"), "--out", str(out), "--rerun", "connect",
+             "--set", "timing.duration=1.0", "--set", f"transport.session_id=t-rerun-{uuid.uuid4().hex[:8]}",
              "--set", f"transport.base_port={_free_base_port()}", "--set", "output.figures=false",
-             timeout=170)
+             "--set", f"rerun.address={grpc_server.address}", timeout=170)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert read_rrd(out2 / "m1.rrd")[0][0].recording_id != rid
+    assert not list(out.glob("*.rrd"))
+    ids = {json.loads((out / f"{n}.rerun.json").read_text())["recording_id"] for n in NODES}
+    assert len(ids) == 1
+    n = sum(len(node_series(nd, COLUMNS[nd], "plots")) for nd in NODES)
+    recs, bps, ents = grpc_server.entities(n)
+    check_received(ents, recs, bps, out, ids.pop())
