@@ -3,6 +3,9 @@
 
     python scripts/bench_rerun.py [--lockstep] [--realtime] [--duration S] [--Ts S] [--json FILE]
 
+Logger alone: a lock-step run's rows replayed into the logger (`save`), three nodes a tick:
+wall and CPU time per tick, per-call percentiles, file sizes.
+
 Lock-step: the same short experiment without an observer (= mode off) and with the Rerun
 logger in `save` mode (`plots` and `all` signal sets); per tick of the three nodes it reports
 the time spent inside the logger (`on_row`, including the staggered `send_columns` batches),
@@ -75,6 +78,59 @@ def bench_lockstep(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "
     for v, r in out["variants"].items():
         r["wall_overhead_per_tick_us"] = r["wall_per_tick_us"] - off
     return out
+
+
+def bench_replay(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "all")) -> dict:
+    """The logger alone: the rows of a lock-step run replayed into it (three on_row calls a
+    tick), so the figures hold no simulation. Wall time and CPU time of the calling thread per
+    tick, and CPU time of the whole process (the calling thread plus Rerun's own threads that
+    encode and write the batches)."""
+    import numpy as np
+    from dualtele.config import build_config
+    from dualtele.runtime.lockstep import run
+    from dualtele.viz.rerun_log import make_logger, node_columns
+
+    base = {"name": "bench-rerun", "timing": {"Ts": Ts, "duration": duration},
+            "delays": {"d1": 0.05, "d2": 0.02, "d3": 0.01}, "output": {"figures": False}}
+    data = run(build_config(base)).data
+    cols = {n: node_columns(n) for n in NODES}
+    rows = {n: np.stack([data[n][c] for c in cols[n].names], axis=1) for n in NODES}
+    ticks = len(rows["m1"])
+    out: dict = {"Ts_s": Ts, "duration_s": duration, "ticks": ticks, "conditions": _load(), "variants": {}}
+    with tempfile.TemporaryDirectory(prefix="bench-rerun-replay-") as tmp:
+        for variant in signals:
+            cfg = build_config({**base, "rerun": {"mode": "save", "signals": variant}})
+            lg = make_logger(cfg, Path(tmp) / variant)
+            for n in NODES:
+                lg.prepare(n, cols[n])
+            w0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
+            for k in range(ticks):
+                for n in NODES:
+                    lg.on_row(n, rows[n][k], cols[n])
+            w, c, p = time.perf_counter() - w0, time.thread_time() - c0, time.process_time() - p0
+            lg.close()
+            per = np.concatenate([np.asarray(lg.cost_ns[n], dtype=float) for n in NODES]) / 1e3
+            sizes = {n: (Path(tmp) / variant / f"{n}.rrd").stat().st_size for n in NODES}
+            out["variants"][variant] = {
+                "series": {n: len(lg.logs[n].series) for n in NODES},
+                "wall_us_per_tick": w / ticks * 1e6, "thread_cpu_us_per_tick": c / ticks * 1e6,
+                "process_cpu_us_per_tick": p / ticks * 1e6,
+                "on_row_us": {"p50": float(np.percentile(per, 50)), "p99": float(np.percentile(per, 99)),
+                              "max": float(per.max())},
+                "file_bytes": sizes, "bytes_per_second_of_run": sum(sizes.values()) / duration}
+    return out
+
+
+def _print_replay(b: dict) -> None:
+    print(f"logger alone (lock-step rows replayed, 3 nodes a tick), Ts = {b['Ts_s'] * 1e3:g} ms, "
+          f"{b['duration_s']:g} s ({b['conditions']})")
+    for v, r in b["variants"].items():
+        o = r["on_row_us"]
+        print(f"  {v:5s}: per tick wall {r['wall_us_per_tick']:6.1f} us, calling-thread CPU "
+              f"{r['thread_cpu_us_per_tick']:6.1f} us, process CPU {r['process_cpu_us_per_tick']:6.1f} us "
+              f"({100 * r['process_cpu_us_per_tick'] * 1e-6 / b['Ts_s']:.1f}% of a tick); on_row p50 {o['p50']:.1f} "
+              f"p99 {o['p99']:.0f} max {o['max']:.0f} us; {sum(r['file_bytes'].values()) / 1e6:.2f} MB "
+              f"({r['bytes_per_second_of_run'] / 1e3:.0f} kB/s)")
 
 
 def _launch(out: Path, Ts: float, duration: float, mode: str, base_port: int) -> int:
@@ -176,6 +232,8 @@ def main() -> None:
         a.lockstep = a.realtime = True
     res = {}
     if a.lockstep:
+        res["replay"] = bench_replay(a.duration, a.Ts)
+        _print_replay(res["replay"])
         res["lockstep"] = bench_lockstep(a.duration, a.Ts, repeats=a.repeats)
         _print_lockstep(res["lockstep"])
     if a.realtime:
