@@ -157,7 +157,11 @@ def blueprint():
 
 # ------------------------------------------------------------------ one node's stream
 class NodeLog:
-    """Buffer and staggered batch sender of one node's series into one RecordingStream."""
+    """Buffer and staggered batch sender of one node's series into one RecordingStream.
+
+    Per row only the row itself is copied (one memcpy) with its wall-clock time; picking the
+    logged columns, the time stamps in ns and the derived delays/period are computed vectorised
+    when a batch is sent."""
 
     def __init__(self, rec, node: str, columns, series: list[Series], Ts: float, every: int,
                  batch_rows: int, derive: str, per_send: int = 4):
@@ -169,7 +173,6 @@ class NodeLog:
         per_send = max(1, per_send)
         self.groups = [list(range(i, min(i + per_send, self.n_series))) for i in range(0, self.n_series, per_send)]
         self.n_groups = len(self.groups)
-        self._schemas = None
         self.use_batches = hasattr(rec, "send_record_batch")
         if self.use_batches:
             import pyarrow as pa
@@ -179,9 +182,6 @@ class NodeLog:
         self.every = every
         self.Ts = Ts
         self.derive = derive                                     # "rows" or "external"
-        row_src = [s.column for s in series if s.column >= 0]
-        self.idx = np.array(row_src, dtype=np.intp)
-        self.n_row = len(row_src)
         self.dnames = derived_names(node)
         self.n_derived = len(self.dnames)
         self.t_col = columns.slices["t"]
@@ -191,18 +191,17 @@ class NodeLog:
         self.batch = max(1, batch_rows)
         self.stride = max(1, self.batch // self.n_groups)          # rows between two sends
         self.cap = 2 * max(self.batch, self.n_groups * self.stride) + 4
-        self.buf = np.empty((self.n_series, self.cap))
-        self.t_ns = np.empty(self.cap, dtype=np.int64)
+        self.raw = np.empty((self.cap, len(columns)))
         self.wall_ns = np.empty(self.cap, dtype=np.int64)
-        self.base = 0                 # absolute row index of buf[:, 0]
-        self.n = 0                    # absolute rows buffered so far
+        self.der = np.full((self.cap, self.n_derived), np.nan)
+        self.base = 0                 # absolute row index of raw[0]
+        self.n = 0                    # absolute rows buffered so far (= rows logged)
+        self.der_upto = 0             # rows whose derived values are computed
         self.sent = [0] * self.n_groups  # absolute rows sent so far, per group
         self.next = 0                 # round-robin pointer
         self.since = 0                # rows since the last send
         self.count = 0                # rows offered (before decimation)
-        self.rows_logged = 0
-        self._last_t = None
-        self._last_wall = None
+        self._prev: tuple[float, int] | None = None   # (t, wall) of the row before der_upto
         for s in series:
             col = _rgb(_colour(s.colour))
             kw = {"names": s.label}
@@ -210,41 +209,24 @@ class NodeLog:
                 kw["colors"] = [col]
             rec.log(s.path, rr.SeriesLines(**kw), static=True)
 
-    # -- per recorded row
+    @property
+    def rows_logged(self) -> int:
+        return self.n
+
+    # -- per recorded row: a copy and a time stamp
     def on_row(self, row: np.ndarray) -> None:
         c = self.count
         self.count = c + 1
         if c % self.every:
             return
-        wall = time.time_ns()
         if self.n - self.base == self.cap:
             self._compact()
         j = self.n - self.base
-        t = float(row[self.t_col])
-        self.t_ns[j] = int(round(t * 1e9))
-        self.wall_ns[j] = wall
-        b = self.buf
-        b[: self.n_row, j] = row[self.idx]
-        if self.derive == "rows":
-            d = b[self.n_row:, j]
-            if self.seq_cols is not None:
-                for k, col in enumerate(self.seq_cols):
-                    seq = row[col]
-                    # lock-step: a node's message number s is sent at t = (s - 1) Ts, so the
-                    # age of the newest accepted one is the channel's send-to-release delay
-                    d[k] = t - (seq - 1.0) * self.Ts if seq > 0 else np.nan
-            else:
-                d[: self.n_derived - 1] = np.nan
-            if self._last_wall is not None and t > self._last_t:
-                ticks = max(1.0, round((t - self._last_t) / self.Ts))
-                d[-1] = (wall - self._last_wall) * 1e-9 / ticks
-            else:
-                d[-1] = np.nan
-            self._last_t, self._last_wall = t, wall
-        else:
-            b[self.n_row:, j] = self.external
+        self.raw[j] = row
+        self.wall_ns[j] = time.time_ns()
+        if self.derive != "rows":
+            self.der[j] = self.external
         self.n += 1
-        self.rows_logged += 1
         self.since += 1
         if self.since >= self.stride:
             self.since = 0
@@ -257,17 +239,49 @@ class NodeLog:
             if v is not None:
                 self.external[k] = v
 
+    # -- derived series (lock-step): delays from sequence numbers, period from the wall clock
+    def _derive(self) -> None:
+        if self.derive != "rows" or self.der_upto >= self.n:
+            return
+        a, b = self.der_upto - self.base, self.n - self.base
+        t = self.raw[a:b, self.t_col]
+        d = self.der[a:b]
+        if self.seq_cols is not None:
+            for k, col in enumerate(self.seq_cols):
+                seq = self.raw[a:b, col]
+                # lock-step: a node's message number s is sent at t = (s - 1) Ts, so the age
+                # of the newest accepted one is the channel's send-to-release delay
+                d[:, k] = np.where(seq > 0, t - (seq - 1.0) * self.Ts, np.nan)
+        else:
+            d[:, :-1] = np.nan
+        wall = self.wall_ns[a:b]
+        if self._prev is None:
+            tt, ww = np.concatenate([[np.nan], t]), np.concatenate([[0], wall])
+        else:
+            tt, ww = np.concatenate([[self._prev[0]], t]), np.concatenate([[self._prev[1]], wall])
+        dt = np.diff(tt)
+        with np.errstate(invalid="ignore"):
+            ticks = np.maximum(1.0, np.round(dt / self.Ts))
+            d[:, -1] = np.where(dt > 0, np.diff(ww) * 1e-9 / ticks, np.nan)
+        self._prev = (float(t[-1]), int(wall[-1]))
+        self.der_upto = self.n
+
     # -- sending
+    def _column(self, i: int, a: int, b: int) -> np.ndarray:
+        c = self.series[i].column
+        return np.ascontiguousarray(self.raw[a:b, c] if c >= 0 else self.der[a:b, -1 - c])
+
     def _send(self, g: int) -> None:
         """Send group g's rows not sent yet: one call for all of its series."""
         a, b = self.sent[g] - self.base, self.n - self.base
         if b <= a:
             return
-        t = self.t_ns[a:b].view("timedelta64[ns]")
+        self._derive()
+        t = np.round(self.raw[a:b, self.t_col] * 1e9).astype(np.int64).view("timedelta64[ns]")
         wall = self.wall_ns[a:b].view("datetime64[ns]")
         if self.use_batches:
             pa = self.pa
-            arrays = [pa.array(t), pa.array(wall)] + [pa.array(self.buf[i, a:b]) for i in self.groups[g]]
+            arrays = [pa.array(t), pa.array(wall)] + [pa.array(self._column(i, a, b)) for i in self.groups[g]]
             self.rec.send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=self._schemas[g]),
                                        index=["t", "wall"])
         else:                      # an SDK without record batches: one send_columns per series
@@ -275,11 +289,11 @@ class NodeLog:
             idx = [rr.TimeColumn("t", duration=t), rr.TimeColumn("wall", timestamp=wall)]
             for i in self.groups[g]:
                 self.rec.send_columns(self.series[i].path, indexes=idx,
-                                      columns=rr.Scalars.columns(scalars=self.buf[i, a:b]))
+                                      columns=rr.Scalars.columns(scalars=self._column(i, a, b)))
         self.sent[g] = self.n
 
     def _compact(self) -> None:
-        # free at least half the buffer: send the series furthest behind until they are past it
+        # free at least half the buffer: send the groups furthest behind until they are past it
         half = self.base + self.cap // 2
         for g in sorted(range(self.n_groups), key=lambda g: self.sent[g]):
             if self.sent[g] < half:
@@ -287,9 +301,9 @@ class NodeLog:
         lo = min(self.sent)
         k = lo - self.base
         m = self.n - lo
-        self.buf[:, :m] = self.buf[:, k:k + m]
-        self.t_ns[:m] = self.t_ns[k:k + m]
+        self.raw[:m] = self.raw[k:k + m]
         self.wall_ns[:m] = self.wall_ns[k:k + m]
+        self.der[:m] = self.der[k:k + m]
         self.base = lo
 
     def close(self) -> None:
