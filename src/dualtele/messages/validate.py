@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from dualtele.config import Safety
-from dualtele.messages.types import MasterState, Message
+from dualtele.messages.types import MasterState, Message, SlaveState
 
 # field -> which limit applies
 MASTER_LIMITS = {"x": "position", "xd": "velocity", "acc": "acceleration", "a_model": "acceleration",
@@ -25,12 +25,17 @@ REASONS = tuple(f"absurd_{k}" for k in ("position", "velocity", "acceleration", 
 def make_validator(s: Safety) -> Callable[[Message], str | None]:
     limit = {"position": s.max_position, "velocity": s.max_velocity,
              "acceleration": s.max_acceleration, "force": s.max_force}
+    # one limit per payload value (2 per field), so a message is checked in one comparison
+    tables = {}
+    for cls, table in ((MasterState, MASTER_LIMITS), (SlaveState, SLAVE_LIMITS)):
+        kinds = [k for k in table.values() for _ in range(2)]
+        tables[cls] = (tuple(table), np.array([limit[k] for k in kinds]), kinds)
 
     def validate(m: Message) -> str | None:
-        table = MASTER_LIMITS if isinstance(m, MasterState) else SLAVE_LIMITS
-        for fname, kind in table.items():
-            v = getattr(m, fname)
-            if not float(np.max(np.abs(v))) <= limit[kind]:     # also False for NaN
-                return f"absurd_{kind}"
-        return None
+        fields, lim, kinds = tables[type(m)]
+        vals = np.concatenate([getattr(m, f) for f in fields])
+        ok = np.abs(vals) <= lim                       # False for NaN as well
+        if ok.all():
+            return None
+        return f"absurd_{kinds[int(np.argmin(ok))]}"   # the first field out of its limit
     return validate

@@ -69,13 +69,16 @@ class DivergenceCheck:
         fs = [columns.slices[self.fname], columns.slices[self.fname + "_hat"]]     # estimates may diverge too
         self.force = np.r_[fs[0], fs[1]]
         self.lim_x, self.lim_f = cfg.limits.position, cfg.limits.force
+        self.idx = np.r_[self.pos, self.force]
+        self.lim = np.r_[np.full(2, self.lim_x), np.full(len(self.force), self.lim_f)]
 
     def __call__(self, row: np.ndarray) -> str | None:
+        total = row.sum()
+        if (np.abs(row[self.idx]) <= self.lim).all() and total - total == 0.0:   # the common case, fast
+            return None
         mx = float(np.max(np.abs(row[self.pos])))
         mf = float(np.max(np.abs(row[self.force])))
         if mx <= self.lim_x and mf <= self.lim_f:      # False for NaN as well
-            if row.sum() - row.sum() == 0.0:
-                return None
             bad = [n for n, v in zip(self.columns.names, row) if not np.isfinite(v)]
             return f"{self.node}: non-finite {', '.join(bad[:4])}"
         if not mx <= self.lim_x:
