@@ -148,7 +148,7 @@ def _free_base_port(n: int = 3) -> int:
     import random
     import socket
     for _ in range(200):
-        base = random.randrange(20000, 60000)
+        base = random.randrange(20000, 32000)   # below the ephemeral range (32768-60999 on Linux)
         free = True
         for i in range(n):
             with socket.socket() as so:
