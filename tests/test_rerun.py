@@ -166,6 +166,53 @@ def test_lockstep_save_all_signals_with_output_decimation(tmp_path):
     assert mirrored == set(SLAVE_COLUMNS.names) - {"t"}
 
 
+def test_blueprint_and_styles(tmp_path):
+    """The slave's blueprint: the paper-style views, every view entity logged and every logged
+    entity in a view; each entity's legend name and colour set once, the same in every view
+    (one static SeriesLines per entity) and equal to the PNG figures' colours."""
+    from matplotlib.colors import to_rgb
+    from rerun.chunk import RrdReader
+
+    from dualtele.io.figures import COLOURS
+    cfg = short_cfg(mode="save")
+    cfg = cfg.model_copy(update={"timing": cfg.timing.model_copy(update={"duration": 0.1})})
+    run_lockstep(cfg, tmp_path, observers=[make_logger(cfg, tmp_path)])
+    r = RrdReader(str(tmp_path / "slave.rrd"))
+    views, queries = set(), []
+    for ch in r.stream(store=r.blueprints()[0]):
+        b = ch.to_record_batch()
+        if "ViewBlueprint:display_name" in b.schema.names:
+            views.update(x[0] for x in b.column("ViewBlueprint:display_name").to_pylist() if x)
+        if "ViewContents:query" in b.schema.names:
+            queries += [q for x in b.column("ViewContents:query").to_pylist() if x for q in x]
+    assert views == {f"{w} {ax}{u}" for ax in "xy" for w, u in
+                     (("positions", " [m]"), ("forces", " [N]"), ("sliding variable S", " [m/s]"))} \
+        | {"channel delays [s]", "loop period [s]"}
+    logged = {s.path: s for nd in NODES for s in node_series(nd, COLUMNS[nd], "plots")}
+
+    def matches(q, e):
+        q = q.lstrip("/")
+        return e == q or (q.endswith("/**") and e.startswith(q[:-2]))
+    assert all(any(matches(q, e) for e in logged) for q in queries), "a view shows nothing"
+    assert all(any(matches(q, e) for q in queries) for e in logged), "a logged entity is in no view"
+    styles = {}
+    for nd in NODES:
+        rd = RrdReader(str(tmp_path / f"{nd}.rrd"))
+        for ch in rd.stream():
+            b = ch.to_record_batch()
+            if "SeriesLines:names" in b.schema.names:
+                assert ch.is_static and str(ch.entity_path).lstrip("/") not in styles
+                styles[str(ch.entity_path).lstrip("/")] = (b.column("SeriesLines:names").to_pylist()[0][0],
+                                                           b.column("SeriesLines:colors").to_pylist()[0][0])
+    assert set(styles) == set(logged)
+    for e, (name, rgba) in styles.items():
+        assert name == logged[e].label
+        want = [int(round(255 * c)) for c in to_rgb(COLOURS[logged[e].colour])]
+        assert [(rgba >> sh) & 0xFF for sh in (24, 16, 8)] == want, e
+    # the same signal, the same name in the x and the y views
+    assert styles["m1/x/x"][0] == styles["m1/x/y"][0] == "x_m1"
+
+
 def test_two_runs_get_distinct_recording_ids(tmp_path):
     cfg = short_cfg(mode="save")
     a, b = make_logger(cfg, tmp_path / "a"), make_logger(cfg, tmp_path / "b")
