@@ -461,3 +461,11 @@ def test_three_process_connect(tmp_path, grpc_server):
     n = sum(len(node_series(nd, COLUMNS[nd], "plots")) for nd in NODES)
     recs, bps, ents = grpc_server.entities(n)
     check_received(ents, recs, bps, out, ids.pop())
+
+
+def test_rerun_is_imported_in_one_module_only():
+    import re
+    src = Path(__file__).resolve().parents[1] / "src" / "dualtele"
+    pat = re.compile(r"^\s*(import rerun|from rerun\b)", re.M)
+    users = sorted(str(p.relative_to(src)) for p in src.rglob("*.py") if pat.search(p.read_text()))
+    assert users == ["viz/rerun_log.py"], users
