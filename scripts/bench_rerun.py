@@ -80,11 +80,12 @@ def bench_lockstep(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "
     return out
 
 
-def bench_replay(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "all")) -> dict:
+def bench_replay(duration: float = 5.0, Ts: float = 0.001,
+                 variants=(("plots", "thread"), ("plots", "inline"), ("all", "thread"))) -> dict:
     """The logger alone: the rows of a lock-step run replayed into it (three on_row calls a
-    tick), so the figures hold no simulation. Wall time and CPU time of the calling thread per
-    tick, and CPU time of the whole process (the calling thread plus Rerun's own threads that
-    encode and write the batches)."""
+    tick), so the figures hold no simulation. Per tick: CPU time of the calling thread (on_row),
+    and wall and CPU time of the whole process until everything is sent (close included: the
+    sender thread and Rerun's own threads that encode and write the batches)."""
     import numpy as np
     from dualtele.config import build_config
     from dualtele.runtime.lockstep import run
@@ -98,8 +99,9 @@ def bench_replay(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "al
     ticks = len(rows["m1"])
     out: dict = {"Ts_s": Ts, "duration_s": duration, "ticks": ticks, "conditions": _load(), "variants": {}}
     with tempfile.TemporaryDirectory(prefix="bench-rerun-replay-") as tmp:
-        for variant in signals:
-            cfg = build_config({**base, "rerun": {"mode": "save", "signals": variant}})
+        for signals, sender in variants:
+            variant = f"{signals}/{sender}"
+            cfg = build_config({**base, "rerun": {"mode": "save", "signals": signals, "sender": sender}})
             lg = make_logger(cfg, Path(tmp) / variant)
             for n in NODES:
                 lg.prepare(n, cols[n])
@@ -107,8 +109,9 @@ def bench_replay(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "al
             for k in range(ticks):
                 for n in NODES:
                     lg.on_row(n, rows[n][k], cols[n])
-            w, c, p = time.perf_counter() - w0, time.thread_time() - c0, time.process_time() - p0
-            lg.close()
+            c = time.thread_time() - c0          # the calling thread: on_row only
+            lg.close()                            # a threaded sender may still have blocks queued
+            w, p = time.perf_counter() - w0, time.process_time() - p0
             per = np.concatenate([np.asarray(lg.cost_ns[n], dtype=float) for n in NODES]) / 1e3
             sizes = {n: (Path(tmp) / variant / f"{n}.rrd").stat().st_size for n in NODES}
             out["variants"][variant] = {
@@ -126,19 +129,21 @@ def _print_replay(b: dict) -> None:
           f"{b['duration_s']:g} s ({b['conditions']})")
     for v, r in b["variants"].items():
         o = r["on_row_us"]
-        print(f"  {v:5s}: per tick wall {r['wall_us_per_tick']:6.1f} us, calling-thread CPU "
+        print(f"  {v:12s}: per tick wall {r['wall_us_per_tick']:6.1f} us, calling-thread CPU "
               f"{r['thread_cpu_us_per_tick']:6.1f} us, process CPU {r['process_cpu_us_per_tick']:6.1f} us "
               f"({100 * r['process_cpu_us_per_tick'] * 1e-6 / b['Ts_s']:.1f}% of a tick); on_row p50 {o['p50']:.1f} "
               f"p99 {o['p99']:.0f} max {o['max']:.0f} us; {sum(r['file_bytes'].values()) / 1e6:.2f} MB "
               f"({r['bytes_per_second_of_run'] / 1e3:.0f} kB/s)")
 
 
-def _launch(out: Path, Ts: float, duration: float, mode: str, base_port: int) -> int:
+def _launch(out: Path, Ts: float, duration: float, mode: str, base_port: int, extra=()) -> int:
     cmd = [sys.executable, "-c", "import sys; from dualtele.cli import main; sys.exit(main())",
            "launch", str(ROOT / "configs" / "smoke.yaml"), "--out", str(out), "--rerun", mode,
            "--set", f"timing.Ts={Ts}", "--set", f"timing.duration={duration}",
            "--set", f"transport.session_id=bench-rerun-{mode}-{os.getpid()}",
            "--set", f"transport.base_port={base_port}", "--set", "output.figures=false"]
+    for o in extra:
+        cmd += ["--set", o]
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     return subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
                           timeout=duration * 4 + 120).returncode
@@ -165,9 +170,10 @@ def _free_base_port(n: int = 3) -> int:
 def bench_realtime(duration: float = 5.0, Ts: float = 0.001) -> dict:
     out: dict = {"Ts_s": Ts, "duration_s": duration, "conditions": _load(), "runs": {}}
     with tempfile.TemporaryDirectory(prefix="bench-rerun-rt-") as tmp:
-        for mode in ("off", "save"):
-            d = Path(tmp) / mode
-            rc = _launch(d, Ts, duration, mode, _free_base_port())
+        for run_name, mode, extra in (("off", "off", ()), ("save", "save", ("rerun.sender=thread",)),
+                                      ("save, inline sender", "save", ("rerun.sender=inline",))):
+            d = Path(tmp) / run_name.replace(",", "").replace(" ", "-")
+            rc = _launch(d, Ts, duration, mode, _free_base_port(), extra)
             r: dict = {"exit": rc, "nodes": {}}
             for n in NODES:
                 sp = d / f"{n}.stats.json"
@@ -185,8 +191,9 @@ def bench_realtime(duration: float = 5.0, Ts: float = 0.001) -> dict:
                     nr["logger_fraction_of_tick"] = rr["on_row_us"]["mean"] * 1e-6 / Ts
                     nr["file_bytes"] = rr["file_bytes"]
                     nr["series"] = rr["series"]
+                    nr["sender_thread_cpu_us_per_tick"] = rr["sender_thread_cpu_s"] / max(1, st["ticks"]) * 1e6
                 r["nodes"][n] = nr
-            out["runs"][mode] = r
+            out["runs"][run_name] = r
     return out
 
 
@@ -215,7 +222,8 @@ def _print_realtime(b: dict) -> None:
             if "logger_on_row_us" in nr:
                 c = nr["logger_on_row_us"]
                 line += (f"; logger mean {c['mean']:5.1f} us ({100 * nr['logger_fraction_of_tick']:.1f}% of a tick), "
-                         f"p99 {c['p99']:.0f}, max {c['max']:.0f} us, {nr['file_bytes'] / 1e6:.2f} MB")
+                         f"p99 {c['p99']:.0f}, max {c['max']:.0f} us, sender thread CPU "
+                         f"{nr['sender_thread_cpu_us_per_tick']:.1f} us/tick, {nr['file_bytes'] / 1e6:.2f} MB")
             print(line)
 
 

@@ -135,12 +135,13 @@ def check_run_folder(out: Path, every: int, signals: str, data: dict | None = No
 
 
 # ---------------------------------------------------------------- lock-step
-@pytest.mark.parametrize("api", ["send_record_batch", "send_columns"])
-def test_lockstep_save_decimated(tmp_path, monkeypatch, api):
+@pytest.mark.parametrize("api,sender", [("send_record_batch", "thread"), ("send_record_batch", "inline"),
+                                        ("send_columns", "thread")])
+def test_lockstep_save_decimated(tmp_path, monkeypatch, api, sender):
     import rerun as rr
     if api == "send_columns":       # the fallback for an SDK without record batches
         monkeypatch.delattr(rr.RecordingStream, "send_record_batch")
-    cfg = short_cfg(mode="save", rate=250.0)
+    cfg = short_cfg(mode="save", rate=250.0, sender=sender)
     every = decimation(250.0, cfg.timing.Ts)
     assert every == 4
     logger = make_logger(cfg, tmp_path)
@@ -150,6 +151,7 @@ def test_lockstep_save_decimated(tmp_path, monkeypatch, api):
     assert rid == logger.recording_id and rid.startswith(cfg.hash())
     summary = json.loads((tmp_path / "slave.rerun.json").read_text())
     assert summary["api"] == api and summary["recording_id"] == rid and summary["rows_logged"] == 251
+    assert summary["sender"] == sender and summary["errors"] == [] and summary["sends"] > 0
 
 
 def test_lockstep_save_all_signals_with_output_decimation(tmp_path):
@@ -219,10 +221,42 @@ def test_two_runs_get_distinct_recording_ids(tmp_path):
     assert a.recording_id != b.recording_id
 
 
-def test_stagger_sends_at_most_one_signal_per_row(tmp_path, monkeypatch):
-    """No row pays for more than one send_columns call (the batching that keeps 1 kHz)."""
+def test_threaded_sender_never_sends_from_the_loop(tmp_path, monkeypatch):
+    """sender: thread (default): the loop's thread only copies rows; every send happens on the
+    sender thread, one call per group and block of flush_every, and every row arrives."""
+    import threading
+
     from dualtele.viz import rerun_log
     cfg = short_cfg(mode="save")
+    assert cfg.rerun.sender == "thread"
+    logger = make_logger(cfg, tmp_path)
+    threads = []
+    orig = rerun_log.NodeLog._send_rows
+
+    def recording(self, *a):
+        threads.append(threading.current_thread())
+        return orig(self, *a)
+
+    monkeypatch.setattr(rerun_log.NodeLog, "_send_rows", recording)
+    logger.prepare("slave", SLAVE_COLUMNS)
+    row = np.zeros(len(SLAVE_COLUMNS))
+    for k in range(3000):
+        row[SLAVE_COLUMNS.slices["t"]] = k * cfg.timing.Ts
+        logger.on_row("slave", row, SLAVE_COLUMNS)
+    logger.close()
+    log = logger.logs["slave"]
+    assert isinstance(log, rerun_log.ThreadedNodeLog) and not log.errors
+    assert threads and threading.main_thread() not in threads
+    assert len(threads) == log.n_groups * math.ceil(3000 / 250)
+    _, _, ents = read_rrd(tmp_path / "slave.rrd")
+    assert all(len(d["v"]) == 3000 for d in ents.values())
+    np.testing.assert_array_equal(ents["slave/x/x"]["t"], np.round(np.arange(3000) * cfg.timing.Ts * 1e9))
+
+
+def test_inline_sender_stagger_at_most_one_send_per_row(tmp_path, monkeypatch):
+    """sender: inline: no row pays for more than one send call (the groups are staggered)."""
+    from dualtele.viz import rerun_log
+    cfg = short_cfg(mode="save", sender="inline")
     logger = make_logger(cfg, tmp_path)
     calls = []
     orig = rerun_log.NodeLog._send

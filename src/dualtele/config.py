@@ -299,6 +299,9 @@ class RerunCfg(Strict):
                            "time per signal (live views lag by up to this much)", gt=0, le=10)
     per_send: int = Q(4, "-", "signals sent together in one call; the groups' batches go out on different "
                       "ticks, so no tick pays for more than one call", ge=1, le=1000)
+    sender: Literal["thread", "inline"] = Q(
+        "thread", "-", "thread: a node's batches are sent by a thread of its own (the loop only copies rows); "
+        "inline: by the loop itself, staggered so that a tick carries at most one send")
     signals: Literal["plots", "all"] = Q(
         "plots", "-", "plots: the signals of the paper-style views (positions, forces, S, delays, loop "
         "period); all: every column of the node's time series as well")

@@ -191,6 +191,7 @@ class NodeLog:
         self.batch = max(1, batch_rows)
         self.stride = max(1, self.batch // self.n_groups)          # rows between two sends
         self.cap = 2 * max(self.batch, self.n_groups * self.stride) + 4
+        self._ncols = len(columns)
         self.raw = np.empty((self.cap, len(columns)))
         self.wall_ns = np.empty(self.cap, dtype=np.int64)
         self.der = np.full((self.cap, self.n_derived), np.nan)
@@ -202,6 +203,9 @@ class NodeLog:
         self.since = 0                # rows since the last send
         self.count = 0                # rows offered (before decimation)
         self._prev: tuple[float, int] | None = None   # (t, wall) of the row before der_upto
+        self.sends = 0
+        self.sender_cpu_s = 0.0       # threaded: CPU time of the sender thread
+        self.errors: list[str] = []
         for s in series:
             col = _rgb(_colour(s.colour))
             kw = {"names": s.label}
@@ -244,17 +248,20 @@ class NodeLog:
         if self.derive != "rows" or self.der_upto >= self.n:
             return
         a, b = self.der_upto - self.base, self.n - self.base
-        t = self.raw[a:b, self.t_col]
-        d = self.der[a:b]
+        self._derive_rows(self.raw[a:b], self.wall_ns[a:b], self.der[a:b])
+        self.der_upto = self.n
+
+    def _derive_rows(self, raw: np.ndarray, wall: np.ndarray, d: np.ndarray) -> None:
+        """Fill d (rows x derived) for consecutive rows following the last ones derived."""
+        t = raw[:, self.t_col]
         if self.seq_cols is not None:
             for k, col in enumerate(self.seq_cols):
-                seq = self.raw[a:b, col]
+                seq = raw[:, col]
                 # lock-step: a node's message number s is sent at t = (s - 1) Ts, so the age
                 # of the newest accepted one is the channel's send-to-release delay
                 d[:, k] = np.where(seq > 0, t - (seq - 1.0) * self.Ts, np.nan)
         else:
             d[:, :-1] = np.nan
-        wall = self.wall_ns[a:b]
         if self._prev is None:
             tt, ww = np.concatenate([[np.nan], t]), np.concatenate([[0], wall])
         else:
@@ -264,24 +271,26 @@ class NodeLog:
             ticks = np.maximum(1.0, np.round(dt / self.Ts))
             d[:, -1] = np.where(dt > 0, np.diff(ww) * 1e-9 / ticks, np.nan)
         self._prev = (float(t[-1]), int(wall[-1]))
-        self.der_upto = self.n
 
     # -- sending
-    def _column(self, i: int, a: int, b: int) -> np.ndarray:
-        c = self.series[i].column
-        return np.ascontiguousarray(self.raw[a:b, c] if c >= 0 else self.der[a:b, -1 - c])
-
     def _send(self, g: int) -> None:
         """Send group g's rows not sent yet: one call for all of its series."""
         a, b = self.sent[g] - self.base, self.n - self.base
         if b <= a:
             return
         self._derive()
-        t = np.round(self.raw[a:b, self.t_col] * 1e9).astype(np.int64).view("timedelta64[ns]")
-        wall = self.wall_ns[a:b].view("datetime64[ns]")
+        self._send_rows(g, self.raw[a:b], self.wall_ns[a:b], self.der[a:b])
+        self.sent[g] = self.n
+
+    def _send_rows(self, g: int, raw: np.ndarray, wall_ns: np.ndarray, der: np.ndarray) -> None:
+        def column(i: int) -> np.ndarray:
+            c = self.series[i].column
+            return np.ascontiguousarray(raw[:, c] if c >= 0 else der[:, -1 - c])
+        t = np.round(raw[:, self.t_col] * 1e9).astype(np.int64).view("timedelta64[ns]")
+        wall = np.ascontiguousarray(wall_ns).view("datetime64[ns]")
         if self.use_batches:
             pa = self.pa
-            arrays = [pa.array(t), pa.array(wall)] + [pa.array(self._column(i, a, b)) for i in self.groups[g]]
+            arrays = [pa.array(t), pa.array(wall)] + [pa.array(column(i)) for i in self.groups[g]]
             self.rec.send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=self._schemas[g]),
                                        index=["t", "wall"])
         else:                      # an SDK without record batches: one send_columns per series
@@ -289,8 +298,8 @@ class NodeLog:
             idx = [rr.TimeColumn("t", duration=t), rr.TimeColumn("wall", timestamp=wall)]
             for i in self.groups[g]:
                 self.rec.send_columns(self.series[i].path, indexes=idx,
-                                      columns=rr.Scalars.columns(scalars=self._column(i, a, b)))
-        self.sent[g] = self.n
+                                      columns=rr.Scalars.columns(scalars=column(i)))
+        self.sends += 1
 
     def _compact(self) -> None:
         # free at least half the buffer: send the groups furthest behind until they are past it
@@ -309,6 +318,69 @@ class NodeLog:
     def close(self) -> None:
         for g in range(self.n_groups):
             self._send(g)
+
+
+class ThreadedNodeLog(NodeLog):
+    """The same series, sent by a thread of their own: the loop's thread only copies each row
+    into the current block (of `batch` rows) and hands a full block over, so no tick of the
+    loop pays for a send. The sender sends a block group by group, yielding between groups."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        import queue
+        import threading
+        self.raw = self.wall_ns = self.der = None          # the ring of the inline sender is unused
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._new_block()
+        self._thread = threading.Thread(target=self._sender, name=f"rerun-{self.node}", daemon=True)
+        self._thread.start()
+
+    def _new_block(self) -> None:
+        self._braw = np.empty((self.batch, self._ncols))
+        self._bwall = np.empty(self.batch, dtype=np.int64)
+        self._bder = np.full((self.batch, self.n_derived), np.nan)
+        self._j = 0
+
+    def on_row(self, row: np.ndarray) -> None:
+        c = self.count
+        self.count = c + 1
+        if c % self.every:
+            return
+        j = self._j
+        self._braw[j] = row
+        self._bwall[j] = time.time_ns()
+        if self.derive != "rows":
+            self._bder[j] = self.external
+        self.n += 1
+        self._j = j + 1
+        if self._j == self.batch:
+            self._q.put((self._braw, self._bwall, self._bder, self._j))
+            self._new_block()
+
+    def _sender(self) -> None:
+        c0 = time.thread_time()
+        while True:
+            item = self._q.get()
+            if item is None:
+                break
+            raw, wall, der, m = item
+            try:
+                if self.derive == "rows":
+                    self._derive_rows(raw[:m], wall[:m], der[:m])
+                for g in range(self.n_groups):
+                    self._send_rows(g, raw[:m], wall[:m], der[:m])
+                    time.sleep(0)          # let the loop's thread have the interpreter
+            except Exception as e:         # a logging failure must never stop the experiment
+                if len(self.errors) < 5:
+                    self.errors.append(f"{type(e).__name__}: {e}")
+            self.sender_cpu_s = time.thread_time() - c0
+
+    def close(self) -> None:
+        if self._j:
+            self._q.put((self._braw, self._bwall, self._bder, self._j))
+            self._new_block()
+        self._q.put(None)
+        self._thread.join()
 
 
 def _scalar_field(pa, path: str):
@@ -391,7 +463,8 @@ class RerunLogger:
         self.recs[node] = rec
         logged_rate = 1.0 / (self.row_period * self.every)
         batch = max(1, int(round(self.rc.flush_every * logged_rate)))
-        self.logs[node] = NodeLog(rec, node, columns, node_series(node, columns, self.rc.signals),
+        cls = ThreadedNodeLog if self.rc.sender == "thread" else NodeLog
+        self.logs[node] = cls(rec, node, columns, node_series(node, columns, self.rc.signals),
                                   self.cfg.timing.Ts, self.every, batch, self.derive, self.rc.per_send)
         self.cost_ns[node] = []
 
@@ -440,6 +513,8 @@ class RerunLogger:
                "rows_logged": lg.rows_logged, "decimation": self.every, "batch_rows": lg.batch,
                "sends_per_batch": lg.n_groups, "rows_between_sends": lg.stride,
                "api": "send_record_batch" if lg.use_batches else "send_columns",
+               "sender": self.rc.sender, "sends": lg.sends, "sender_thread_cpu_s": lg.sender_cpu_s,
+               "errors": lg.errors,
                "on_row_us": ({"mean": float(c.mean()), "p50": float(np.percentile(c, 50)),
                               "p99": float(np.percentile(c, 99)), "max": float(c.max())} if c.size else None),
                "close_s": self.close_s.get(node)}
