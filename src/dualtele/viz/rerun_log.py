@@ -2,11 +2,11 @@
 paper-style blueprint, the modes (save / connect / spawn / off) and the recording id.
 
 The logger is an observer of a runner: `on_row(node, row, columns)` for each recorded row of a
-node, `close()` at the end. Rows are copied into a per-node buffer and sent with
-`send_columns` in batches: one call costs ~0.2 ms whatever its size, plus well under a
-microsecond per row, so per-row `log` calls (tens of µs each, per signal) would not fit a
-1 kHz loop. The sends are staggered: a node sends one signal's batch every few ticks instead
-of all signals at once, so no tick pays for more than one call.
+node, `close()` at the end. A row is only copied into the node's current block; full blocks
+(`rerun.flush_every` of experiment time) are sent as Arrow record batches, a few signals per
+call, by a sender thread per node (or, with `rerun.sender: inline`, by the loop itself,
+staggered so that a tick carries at most one call). Per-row `rr.log` calls — tens of µs each,
+per signal — would not fit a 1 kHz loop.
 
 Entity paths: `<node>/<signal>/<axis>` for the node's vector columns (`m1/x/x`, `slave/S/y`),
 `<node>/<signal>` for scalar columns, `<node>/delay/<peer>` for the measured delay of the
