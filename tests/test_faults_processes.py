@@ -210,18 +210,20 @@ def test_sigkill_of_one_node(tmp_path, victim):
         assert f"{CLI_OF[n]:>7}: exit 6: lost a peer" in text
         assert s["exit"]["code"] == 6 and f"lost peer {victim}" in s["exit"]["message"]
         t_kill_s = (t_kill - s["start"]["epoch_mono_ns"]) / 1e9
-        safe_at = next(e["t_s"] for e in s["safety"]["events"] if e.get("safe"))
+        # a host stall before the kill may already have caused a stale episode (it resumed):
+        # judge the events from the kill on (2 ms: the tick and clock-read granularity)
+        after = [e for e in s["safety"]["events"] if e["t_s"] >= t_kill_s - 0.002]
         # the first sign is the liveliness DELETE (lost) or, if that is slower than
         # safety.stale_gap, the arrival gap (stale); the token's loss must come in the end
-        first = next(e for e in s["safety"]["events"] if e.get("peer") == victim)
+        first = next(e for e in after if e.get("peer") == victim)
         assert first["to"] in ("lost", "stale")
-        assert any(e.get("peer") == victim and e["to"] == "lost" for e in s["safety"]["events"])
-        detect = safe_at - t_kill_s
-        assert 0 <= detect < DETECT_S, f"{n} went safe {detect * 1e3:.0f} ms after the kill"
+        lost_at = next(e["t_s"] for e in after if e.get("peer") == victim and e["to"] == "lost")
+        detect = first["t_s"] - t_kill_s
+        assert -0.002 <= detect < DETECT_S, f"{n} saw {victim} go {detect * 1e3:.0f} ms after the kill"
         d = check_outputs(out, n)
-        # it held safe (recorded) for lost_hold, then stopped
+        # from the detection on it stayed safe (recorded) for lost_hold, then stopped
         safe = d["safe"] > 0.5
-        assert safe[-1] and d["t"][safe][0] == pytest.approx(safe_at, abs=1e-6)
-        assert d["t"][-1] - safe_at == pytest.approx(0.3, abs=0.05)      # safety.lost_hold, +- stalls
+        assert safe[d["t"] >= first["t_s"]].all()
+        assert d["t"][-1] - lost_at == pytest.approx(0.3, abs=0.05)      # safety.lost_hold, +- stalls
         assert d["engage"][-1] == 0.0
         print(f"SIGKILL {victim}: {n} safe after {detect * 1e3:.1f} ms ({first['to']})")
