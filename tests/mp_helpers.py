@@ -33,7 +33,7 @@ def free_base_port(n: int = 3) -> int:
     """A base port with n consecutive free ports (random, so concurrent runs rarely collide)."""
     rng = random.Random(os.getpid() ^ uuid.uuid4().int)
     for _ in range(200):
-        base = rng.randrange(20000, 60000)
+        base = rng.randrange(20000, 32000)   # below the ephemeral range (32768-60999 on Linux)
         if all(_port_free(base + i) for i in range(n)):
             return base
     raise RuntimeError("no free ports")
