@@ -17,6 +17,7 @@ if __name__ == "__main__":          # `python -m dualtele.cli`: run the one impo
 import click
 
 from dualtele.config import ConfigError, Experiment, load_config
+from dualtele.io.rundir import OutputError
 
 
 class UserError(click.ClickException):
@@ -35,9 +36,6 @@ def user_errors(fn):
         except OutputError as e:
             raise UserError(str(e)) from None
     return wrapper
-
-
-from dualtele.io.rundir import OutputError  # noqa: E402  (after UserError: rundir is light)
 
 
 def config_argument(fn):

@@ -17,8 +17,8 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, StrictFloat, ValidationError, field_validator,
-                      model_validator)
+from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, StrictFloat, ValidationError, ValidationInfo,
+                      field_validator, model_validator)
 
 
 class ConfigError(Exception):
@@ -345,8 +345,8 @@ class Experiment(Strict):
     _base_dir: Path | None = PrivateAttr(None)
 
     @model_validator(mode="after")
-    def _workspace(self) -> "Experiment":
-        check_workspace(self)
+    def _workspace(self, info: ValidationInfo) -> "Experiment":
+        check_workspace(self, (info.context or {}).get("base_dir"))   # CSV profiles are relative to the file
         return self
 
     def hash(self) -> str:
@@ -383,23 +383,23 @@ def _reach_ok(arm: Arm, pts: np.ndarray) -> tuple[bool, float]:
     return (not bad.any()), float(r.max(initial=0))
 
 
-def check_workspace(cfg: Experiment) -> None:
-    """Every operator's rest trajectory (plus the stiffness-limited travel) must stay reachable."""
-    base_dir = _CONTEXT.get("base_dir")
+def check_workspace(cfg: Experiment, base_dir: Path | None = None) -> None:
+    """Every operator's rest trajectory must stay inside the reachable, non-singular workspace."""
     ts = np.linspace(0.0, cfg.timing.duration, 401)
     for name in ("m1", "m2"):
         m: Master = getattr(cfg, name)
         rest = np.stack([profile_samples(m.operator.rest.x, ts, base_dir),
                          profile_samples(m.operator.rest.y, ts, base_dir)], axis=1)
+        for ax in ("x", "y"):      # read every force profile too: a bad CSV is a config error
+            f = profile_samples(getattr(m.operator.force, ax), ts, base_dir)
+            if not np.isfinite(f).all():
+                raise ValueError(f"{name}.operator.force.{ax}: non-finite values")
         for arm_name, arm in ((f"{name}.device", m.device), ("slave.arm", cfg.slave.arm)):
             ok, _ = _reach_ok(arm, arm.tip_home() + rest)
             if not ok:
                 raise ValueError(
                     f"{name}.operator.rest: the hand's rest trajectory leaves the reachable, "
                     f"non-singular workspace of {arm_name} (links {arm.link_lengths} m, home {arm.home} rad)")
-
-
-_CONTEXT: dict[str, Any] = {}
 
 
 # ---------------------------------------------------------------- loading
@@ -483,15 +483,12 @@ def read_yaml(path: Path) -> dict:
 
 
 def build_config(data: dict, source: str = "<config>", base_dir: Path | None = None) -> Experiment:
-    _CONTEXT["base_dir"] = base_dir
     try:
-        return Experiment.model_validate(data)
+        return Experiment.model_validate(data, context={"base_dir": base_dir})
     except ValidationError as e:
         raise ConfigError(_fmt_validation(e, source)) from None
     except (OSError, ValueError) as e:   # e.g. a CSV profile that cannot be read
         raise ConfigError(f"{source}: {e}") from None
-    finally:
-        _CONTEXT.pop("base_dir", None)
 
 
 def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Experiment:

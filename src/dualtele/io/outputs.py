@@ -18,8 +18,8 @@ class RunWriter:
         self.recorders: dict[str, Recorder] = {}
         self.schemas: dict[str, dict] = {}
 
-    def recorder(self, node: str, columns: Columns, capacity: int, keep: bool = True) -> Recorder:
-        r = Recorder(columns, capacity, self.out / f"{node}.csv", keep=keep)
+    def recorder(self, node: str, columns: Columns, capacity: int) -> Recorder:
+        r = Recorder(columns, capacity, self.out / f"{node}.csv")
         self.recorders[node] = r
         self.schemas[node] = columns.schema()
         (self.out / "columns.json").write_text(json.dumps(self.schemas, indent=1) + "\n")

@@ -47,12 +47,9 @@ class Columns:
 
 
 class Recorder:
-    def __init__(self, columns: Columns, capacity: int, path: Path | None = None,
-                 flush_every: int = 1000, keep: bool = True):
+    def __init__(self, columns: Columns, capacity: int, path: Path | None = None, flush_every: int = 1000):
         self.columns = columns
-        self.keep = keep
-        cap = capacity if keep else flush_every
-        self.buf = np.full((max(cap, 1), len(columns)), np.nan)
+        self.buf = np.full((max(capacity, 1), len(columns)), np.nan)
         self.n = 0                # rows in buf
         self.total = 0            # rows ever appended
         self._written = 0         # rows of buf already on disk
@@ -66,12 +63,8 @@ class Recorder:
 
     def next_row(self) -> np.ndarray:
         """A view of the next row to fill (written when the next row is asked for or at flush)."""
-        if self.n == len(self.buf):
-            if self.keep:
-                self.buf = np.concatenate([self.buf, np.full_like(self.buf, np.nan)])
-            else:
-                self.flush()
-                self.n = self._written = 0
+        if self.n == len(self.buf):           # grows only if the capacity was too small
+            self.buf = np.concatenate([self.buf, np.full_like(self.buf, np.nan)])
         row = self.buf[self.n]
         self.n += 1
         self.total += 1

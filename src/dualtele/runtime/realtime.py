@@ -120,10 +120,8 @@ def prepare_node_outputs(out: Path, node: str, overwrite: bool) -> Path:
 
 
 def _divergence_check(cfg: Experiment, node: str, columns):
-    from dualtele.runtime import lockstep
-    if hasattr(lockstep, "DivergenceCheck"):
-        return lockstep.DivergenceCheck(cfg, node, columns)
-    return lambda row: lockstep.divergence(cfg, node, row, columns)
+    from dualtele.runtime.lockstep import DivergenceCheck
+    return DivergenceCheck(cfg, node, columns)
 
 
 class BackgroundFlush:
