@@ -26,28 +26,14 @@ import time
 import uuid
 from pathlib import Path
 
+from dualtele.transport.ports import free_base_port
+
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 MSG_BYTES = 104          # a master state message (header 24 B + 10 float64)
 
 
-def _free_base(n=3):
-    import random
-    import socket
-    rng = random.Random(uuid.uuid4().int)
-    for _ in range(200):
-        base = rng.randrange(20000, 60000)
-        ok = True
-        for i in range(n):
-            with socket.socket() as s:
-                try:
-                    s.bind(("127.0.0.1", base + i))
-                except OSError:
-                    ok = False
-        if ok:
-            return base
-    raise RuntimeError("no free port")
 
 
 def _stats_ms(a) -> dict:
@@ -111,7 +97,7 @@ def raw_pub(endpoint: str, seconds: float, rate: float) -> None:
 
 
 def baseline(seconds: float, rate: float) -> dict:
-    ep = f"tcp/127.0.0.1:{_free_base(1)}"
+    ep = f"tcp/127.0.0.1:{free_base_port(1)}"
     me = [sys.executable, __file__]
     sub = subprocess.Popen(me + ["--_raw-sub", ep, str(seconds + 2.5)], stdout=subprocess.PIPE, text=True,
                            start_new_session=True)
@@ -133,7 +119,7 @@ def baseline(seconds: float, rate: float) -> dict:
 def three_nodes(config: Path, overrides: list[str], out: Path, echo=None, rt_priority: int = 0) -> dict:
     from dualtele.runtime.launcher import Launcher
     sid = f"bench-{uuid.uuid4().hex[:8]}"
-    over = [f"transport.session_id={sid}", f"transport.base_port={_free_base()}", "output.figures=false"] + overrides
+    over = [f"transport.session_id={sid}", f"transport.base_port={free_base_port()}", "output.figures=false"] + overrides
     extra = ["--rt-priority", str(rt_priority)] if rt_priority else []
     with Launcher(config, out, over, echo=echo or (lambda s: None), extra_args=extra) as la:
         la.start_all()

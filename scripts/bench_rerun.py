@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from dualtele.transport.ports import free_base_port
+
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ("m1", "m2", "slave")
 
@@ -149,22 +151,6 @@ def _launch(out: Path, Ts: float, duration: float, mode: str, base_port: int, ex
                           timeout=duration * 4 + 120).returncode
 
 
-def _free_base_port(n: int = 3) -> int:
-    import random
-    import socket
-    for _ in range(200):
-        base = random.randrange(20000, 32000)   # below the ephemeral range (32768-60999 on Linux)
-        free = True
-        for i in range(n):
-            with socket.socket() as so:
-                try:
-                    so.bind(("127.0.0.1", base + i))
-                except OSError:
-                    free = False
-                    break
-        if free:
-            return base
-    raise RuntimeError("no free ports")
 
 
 def bench_realtime(duration: float = 5.0, Ts: float = 0.001) -> dict:
@@ -173,7 +159,7 @@ def bench_realtime(duration: float = 5.0, Ts: float = 0.001) -> dict:
         for run_name, mode, extra in (("off", "off", ()), ("save", "save", ("rerun.sender=thread",)),
                                       ("save, inline sender", "save", ("rerun.sender=inline",))):
             d = Path(tmp) / run_name.replace(",", "").replace(" ", "-")
-            rc = _launch(d, Ts, duration, mode, _free_base_port(), extra)
+            rc = _launch(d, Ts, duration, mode, free_base_port(), extra)
             r: dict = {"exit": rc, "nodes": {}}
             for n in NODES:
                 sp = d / f"{n}.stats.json"

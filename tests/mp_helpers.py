@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import shutil
-import socket
 import subprocess
 import sys
 import uuid
@@ -15,28 +13,12 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from dualtele.runtime.launcher import Launcher, cli_command
+from dualtele.transport.ports import free_base_port
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "configs" / "smoke.yaml"
 
 
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_base_port(n: int = 3) -> int:
-    """A base port with n consecutive free ports (random, so concurrent runs rarely collide)."""
-    rng = random.Random(os.getpid() ^ uuid.uuid4().int)
-    for _ in range(200):
-        base = rng.randrange(20000, 32000)   # below the ephemeral range (32768-60999 on Linux)
-        if all(_port_free(base + i) for i in range(n)):
-            return base
-    raise RuntimeError("no free ports")
 
 
 def session_id(tag: str) -> str:

@@ -24,6 +24,7 @@ from dualtele.io.timeseries import read_timeseries
 from dualtele.nodes.master import MASTER_COLUMNS
 from dualtele.nodes.slave import SLAVE_COLUMNS
 from dualtele.runtime.lockstep import run as run_lockstep
+from dualtele.transport.ports import free_base_port
 from dualtele.viz.rerun_log import (APP_ID, NODES, PEERS, SEQ_COLUMN, RerunError, decimation,
                                     make_logger, node_series)
 
@@ -355,7 +356,7 @@ class GrpcServer:
 
     def __init__(self, path: Path):
         self.path = path
-        self.port = _free_base_port(1)
+        self.port = free_base_port(1)
         self.address = f"rerun+http://127.0.0.1:{self.port}/proxy"
         self.proc = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-grpc", "--port", str(self.port),
                                       "--save", str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -436,23 +437,6 @@ def test_lockstep_connect(tmp_path, grpc_server):
 
 
 # ---------------------------------------------------------------- three processes
-def _free_base_port(n: int = 3) -> int:
-    import random
-    import socket
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(20000, 32000)   # below the ephemeral range (32768-60999 on Linux)
-        ok = True
-        for i in range(n):
-            with socket.socket() as so:
-                try:
-                    so.bind(("127.0.0.1", base + i))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    raise RuntimeError("no free ports")
 
 
 @pytest.mark.multiprocess
@@ -467,7 +451,7 @@ def test_three_process_save(tmp_path):
     sid = f"t-rerun-{uuid.uuid4().hex[:8]}"
     r = _cli("launch", str(root / "configs" / "smoke.yaml"), "--out", str(out), "--rerun", "save",
              "--set", "timing.duration=1.5", "--set", f"transport.session_id={sid}",
-             "--set", f"transport.base_port={_free_base_port()}", "--set", "output.figures=false",
+             "--set", f"transport.base_port={free_base_port()}", "--set", "output.figures=false",
              timeout=170)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES}
@@ -486,7 +470,7 @@ def test_three_process_connect(tmp_path, grpc_server):
     out = tmp_path / "run"
     r = _cli("launch", str(root / "configs" / "smoke.yaml"), "--out", str(out), "--rerun", "connect",
              "--set", "timing.duration=1.0", "--set", f"transport.session_id=t-rerun-{uuid.uuid4().hex[:8]}",
-             "--set", f"transport.base_port={_free_base_port()}", "--set", "output.figures=false",
+             "--set", f"transport.base_port={free_base_port()}", "--set", "output.figures=false",
              "--set", f"rerun.address={grpc_server.address}", timeout=170)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert not list(out.glob("*.rrd"))
