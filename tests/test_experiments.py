@@ -120,3 +120,33 @@ def test_docs_config_reference_lists_every_field():
     missing = [line.split("|")[1].strip() for line in schema_markdown().splitlines()
                if line.startswith("| `") and line.split("|")[1].strip() not in doc]
     assert not missing, f"regenerate docs/config.md; missing {missing[:5]}"
+
+
+@pytest.mark.timeout(120)
+def test_ctrl_c_keeps_every_whole_tick_and_no_metrics(tmp_path):
+    """SIGINT to `dualtele run`: exit 130 with a message, the CSVs hold the same whole ticks
+    (no half-filled row), and no metrics.json marks the run as complete."""
+    import signal
+    import time
+    out = tmp_path / "r"
+    p = subprocess.Popen([sys.executable, "-m", "dualtele", "run", CONFIGS / "paper" / "exp1_1khz.yaml",
+                          "--out", out, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t_end = time.monotonic() + 90
+        while time.monotonic() < t_end and not ((out / "slave.csv").exists()
+                                               and (out / "slave.csv").stat().st_size > 200_000):
+            time.sleep(0.1)                   # a few thousand rows flushed: the run is under way
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, err
+    assert "interrupted at t =" in err and "Traceback" not in err
+    assert not (out / "metrics.json").exists()
+    data = {n: np.loadtxt(out / f"{n}.csv", delimiter=",", skiprows=1) for n in ("m1", "m2", "slave")}
+    lengths = {len(d) for d in data.values()}
+    assert len(lengths) == 1 and lengths.pop() > 1000
+    for d in data.values():
+        assert np.isfinite(d).all()

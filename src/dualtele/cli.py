@@ -78,6 +78,7 @@ def validate(config: Path, overrides: tuple[str, ...]) -> None:
 def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no_progress: bool,
         rerun_mode: str | None) -> None:
     """Run CONFIG in the deterministic single-process lock-step runner."""
+    from dualtele.runtime.lockstep import RunInterrupted
     from dualtele.runtime.lockstep import run as run_lockstep
     from dualtele.viz.rerun_log import make_logger, remove_recordings
 
@@ -85,8 +86,12 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
     logger = make_logger(cfg, out, rerun_mode)      # None for off
     if overwrite and out.is_dir():
         remove_recordings(out)                      # never leave an earlier run's .rrd behind
-    result = run_lockstep(cfg, out_dir=out, overwrite=overwrite, progress=not no_progress,
-                          observers=[logger] if logger is not None else ())
+    try:
+        result = run_lockstep(cfg, out_dir=out, overwrite=overwrite, progress=not no_progress,
+                              observers=[logger] if logger is not None else ())
+    except RunInterrupted as e:
+        click.echo(f"dualtele run: {e}", err=True)
+        sys.exit(130)
     m = result.metrics
     click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "

@@ -83,6 +83,10 @@ class Recorder:
             self._fh.flush()
             self._written = end
 
+    def truncate(self, n_rows: int) -> None:
+        """Forget rows from `n_rows` on (e.g. the half-filled rows of an interrupted tick)."""
+        self.n = min(self.n, max(n_rows, self._written))
+
     def close(self) -> None:
         if self._fh is not None:
             self.flush()

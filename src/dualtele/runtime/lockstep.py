@@ -25,6 +25,10 @@ from dualtele.transport.inbox import Inbox
 from dualtele.transport.memory import MemoryBus
 
 
+class RunInterrupted(Exception):
+    """Ctrl-C during a lock-step run: every recorded row is on disk, metrics.json is not."""
+
+
 @dataclass
 class RunResult:
     metrics: dict
@@ -142,6 +146,13 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
                 d.advance()
             if bar is not None and k % 1000 == 0:
                 bar.update(min(1000, n_ticks - bar.n))
+    except KeyboardInterrupt:
+        for r in recorders.values():
+            r.truncate((k + dec - 1) // dec)     # keep the ticks before the interrupted one, whole
+        if writer is not None:
+            writer.close_series()                # every row recorded so far goes to disk
+        where = f" ({out_dir}: time series up to t = {k * cfg.timing.Ts:.3f} s, no metrics.json)" if writer else ""
+        raise RunInterrupted(f"interrupted at t = {k * cfg.timing.Ts:.3f} s{where}") from None
     finally:
         if bar is not None:
             bar.close()
