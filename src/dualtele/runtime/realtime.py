@@ -336,7 +336,9 @@ class NodeProcess:
                 ob.close()
             if stop.kind == "signal":
                 bus.request_stop("signal", f"{node}: {stop.reason}")
-            elif not stop:
+            elif not stop or stop.kind == "peer_lost":
+                # a finish, or a deliberate stop after losing a peer: either way our token's
+                # going is no loss for the others (they judge the lost peer themselves)
                 bus.announce_done()
             flusher.close()
         ran = k if stop else n_ticks + 1

@@ -69,7 +69,8 @@ class SafetyGuard:
         """Why the run should stop now (None: keep going)."""
         hold = int(round(self.cfg.lost_hold * 1e9))
         if self._lost_since is not None and t_ns - self._lost_since >= hold:
-            peers = [p for p in self.watch.peers if self.watch.status[p] == LOST]
+            peers = sorted((p for p in self.watch.peers if self.watch.status[p] == LOST),
+                           key=lambda p: p != (self.first_lost or ("",))[0])     # the first lost first
             return (f"lost peer {', '.join(peers)} (liveliness token dropped at t = "
                     f"{self._lost_since * 1e-9:.3f} s); held safe, stopped")
         if (self.cfg.on_stale == "stop" and self._stale_since is not None
