@@ -13,16 +13,23 @@ from dualtele.cli import config_argument, load, user_errors
 from dualtele.io.rundir import OutputError
 
 
+def process_options(fn):
+    """--rerun and --rt-priority, shared by `node` and `launch` (which passes them on)."""
+    fn = click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
+                      help="run the loop thread SCHED_FIFO at this priority (needs root or CAP_SYS_NICE); "
+                           "0: normal")(fn)
+    return click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]),
+                        default=None, help="Rerun logging, instead of rerun.mode (default off): "
+                                           "save writes <out>/<node>.rrd")(fn)
+
+
 @click.command()
 @click.argument("name", type=click.Choice(["master1", "master2", "slave"]))
 @config_argument
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="run folder (shared by the three nodes on one machine): <node>.csv, <node>.stats.json")
 @click.option("--overwrite", is_flag=True, help="replace this node's outputs already in --out")
-@click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
-              help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
-@click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
-              help="run the loop thread SCHED_FIFO at this priority (needs root or CAP_SYS_NICE); 0: normal")
+@process_options
 @user_errors
 def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
          rerun_mode: str | None, rt_priority: int) -> None:
@@ -62,10 +69,7 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="run folder to write (the three nodes' outputs, metrics.json, figures)")
 @click.option("--overwrite", is_flag=True, help="replace a run already in --out")
-@click.option("--rerun", "rerun_mode", type=click.Choice(["off", "save", "connect", "spawn"]), default=None,
-              help="Rerun logging, instead of rerun.mode (default off): save writes <out>/<node>.rrd")
-@click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
-              help="run the loop thread SCHED_FIFO at this priority (needs root or CAP_SYS_NICE); 0: normal")
+@process_options
 @user_errors
 def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, rerun_mode: str | None,
            rt_priority: int) -> None:
