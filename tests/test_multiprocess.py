@@ -9,6 +9,7 @@ targets are checked by scripts/bench_realtime.py, not here."""
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -130,14 +131,21 @@ def test_missing_peer_times_out(tmp_path):
 def test_two_sessions_do_not_cross(tmp_path):
     """Two runs at once whose Zenoh sessions are linked (run B's nodes also connect to run
     A's): each sees only its own session's messages and tokens."""
-    oa = transport_overrides("sessA") + SHORT
-    ob = transport_overrides("sessB") + SHORT
+    # A and B run long enough to overlap by seconds; B starts once A agreed its start, so the
+    # six processes do not all import and rendezvous at once on two cores (that made links,
+    # and with them liveliness tokens, drop before the start on a loaded machine)
+    oa = transport_overrides("sessA") + SHORT + ["timing.duration=6"]
+    ob = transport_overrides("sessB") + SHORT + ["timing.duration=6"]
     pa = int(next(o for o in oa if o.startswith("transport.base_port=")).split("=")[1])
     pb = int(next(o for o in ob if o.startswith("transport.base_port=")).split("=")[1])
     idx = {"m1": 0, "m2": 1, "slave": 2}
     with nodes(tmp_path / "a", oa) as la, nodes(tmp_path / "b", ob) as lb:
         for n in ("slave", "m1", "m2"):
             la.start(n)
+        t_end = time.monotonic() + 40
+        while time.monotonic() < t_end and not all(
+                any("start agreed" in line for line in la.lines.get(n, [])) for n in ("slave", "m1", "m2")):
+            time.sleep(0.05)
         for n in ("slave", "m1", "m2"):
             own = [f"tcp/127.0.0.1:{pb + idx[p]}" for p in idx if p != n]
             other = [f"tcp/127.0.0.1:{pa + i}" for i in range(3)]
