@@ -224,6 +224,9 @@ def test_sigkill_of_one_node(tmp_path, victim):
         # from the detection on it stayed safe (recorded) for lost_hold, then stopped
         safe = d["safe"] > 0.5
         assert safe[d["t"] >= first["t_s"]].all()
-        assert d["t"][-1] - lost_at == pytest.approx(0.3, abs=0.05)      # safety.lost_hold, +- stalls
+        # held for safety.lost_hold (0.3 s) before stopping: never less than that (one tick of
+        # slack), and late by at most a host stall or two (0.36 s was seen under load)
+        held = d["t"][-1] - lost_at
+        assert 0.3 - 0.002 <= held < 0.3 + 0.25, held
         assert d["engage"][-1] == 0.0
         print(f"SIGKILL {victim}: {n} safe after {detect * 1e3:.1f} ms ({first['to']})")
