@@ -45,9 +45,9 @@ def main() -> int:
     from dualtele.runtime.launcher import CLI_OF, Launcher, describe_exit
     out = a.out or Path(tempfile.mkdtemp(prefix="dualtele-soak-"))
     dur = a.minutes * 60
-    overrides = [f"timing.Ts=0.001", f"timing.duration={dur}", "output.figures=false",
+    overrides = ["timing.Ts=0.001", f"timing.duration={dur}", "output.figures=false",
                  f"transport.session_id=soak-{uuid.uuid4().hex[:8]}", f"transport.base_port={a.base_port}",
-                 f"transport.start_timeout=60"]
+                 "transport.start_timeout=60"]
     samples: dict[str, list[tuple[float, float]]] = {}
     print(f"soak: {a.minutes:g} min at 1 kHz into {out}", flush=True)
     t0 = time.monotonic()

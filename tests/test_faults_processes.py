@@ -144,7 +144,6 @@ def test_signal_to_one_node_stops_all_within_1s(tmp_path, sig):
         la.extra_args = ["--rerun", "save"]
         la.start_all()
         wait_rows(out, 150, 60, la.procs.values())
-        t0 = time.monotonic()
         os.killpg(la.procs["m1"].pid, sig)
         took = gone([p.pid for p in la.procs.values()], 10)
         codes = la.wait(timeout=5)

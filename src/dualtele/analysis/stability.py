@@ -42,7 +42,7 @@ from fractions import Fraction
 import numpy as np
 import scipy.linalg
 
-from dualtele.analysis.hybrid import LoopParams, _I, _UNK, implemented_equations
+from dualtele.analysis.hybrid import LoopParams, _I, implemented_equations
 
 
 # ------------------------------------------------------------------ the delayed system
