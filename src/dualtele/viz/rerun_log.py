@@ -40,6 +40,14 @@ SEQ_COLUMN = {("m1", "slave"): "rx_seq_s", ("m1", "m2"): "rx_seq_o",
               ("m2", "slave"): "rx_seq_s", ("m2", "m1"): "rx_seq_o",
               ("slave", "m1"): "rx_seq_m1", ("slave", "m2"): "rx_seq_m2"}
 
+# The `wall` timeline: wall-clock time read once, advanced by the monotonic clock, so that a
+# clock step (NTP, a VM's host sync) can never make a node's timeline run backwards.
+_WALL0_NS = time.time_ns() - time.monotonic_ns()
+
+
+def wall_now_ns() -> int:
+    return _WALL0_NS + time.monotonic_ns()
+
 
 class RerunError(ConfigError):
     """Rerun cannot be used as configured (e.g. `spawn` without a display); the message says why."""
@@ -227,7 +235,7 @@ class NodeLog:
             self._compact()
         j = self.n - self.base
         self.raw[j] = row
-        self.wall_ns[j] = time.time_ns()
+        self.wall_ns[j] = wall_now_ns()
         if self.derive != "rows":
             self.der[j] = self.external
         self.n += 1
@@ -348,7 +356,7 @@ class ThreadedNodeLog(NodeLog):
             return
         j = self._j
         self._braw[j] = row
-        self._bwall[j] = time.time_ns()
+        self._bwall[j] = wall_now_ns()
         if self.derive != "rows":
             self._bder[j] = self.external
         self.n += 1
