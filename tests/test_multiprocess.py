@@ -155,10 +155,11 @@ def test_two_sessions_do_not_cross(tmp_path):
         log = "\n".join(la.log + lb.log)
     assert ca == {"slave": 0, "m1": 0, "m2": 0} and cb == ca, log
     sa, sb = read_stats(tmp_path / "a"), read_stats(tmp_path / "b")
-    # the two Zenoh networks really were joined: A's nodes were linked to B's three as well
+    # the two Zenoh networks really were joined: while both ran (sampled 4 times a second),
+    # every node was linked to at least two of the other run's nodes besides its own two
     for s in list(sa.values()) + list(sb.values()):
         b = s["bus"]
-        assert max(b["zenoh_peers_at_start"], b["zenoh_peers_at_end"]) >= 4, b
+        assert b["zenoh_peers_max"] >= 4, b
     for stats in (sa, sb):
         # six node processes share two cores here (3x oversubscribed): isolation is the point,
         # so the delay check only guards against gross errors (a median 25 ms late was seen

@@ -268,6 +268,8 @@ class NodeProcess:
         timing_obs = [ob for ob in observers if hasattr(ob, "on_timing")]   # e.g. the Rerun logger
         diverged = None
         progress_every = max(1, int(round(5.0 / cfg.timing.Ts)))
+        peers_every = max(1, int(round(0.25 / cfg.timing.Ts)))   # a Zenoh info call, 4 per second
+        peers_max = start.zenoh_peers
         k = 0
         try:
             for k in range(n_ticks + 1):
@@ -325,6 +327,8 @@ class NodeProcess:
                         stop.set("diverged", f"{r.get('from')}: {diverged}")
                     else:
                         stop.set("peer", f"{r.get('from')} asked to stop ({r.get('reason')})")
+                if k % peers_every == 0:
+                    peers_max = max(peers_max, bus.zenoh_peers())
                 if k and k % progress_every == 0:
                     late = (starts[k] - deadline) / 1e6
                     self.log(f"{node}: t = {t_ns * 1e-9:.1f} s, lateness {late:.2f} ms, "
@@ -382,7 +386,7 @@ class NodeProcess:
             "channels": chans,
             "bus": {"published": bus.counters.published, "publish_errors": bus.counters.publish_errors,
                     "early_samples": bus.counters.foreign, "zenoh_peers_at_start": start.zenoh_peers,
-                    "zenoh_peers_at_end": bus.zenoh_peers()},
+                    "zenoh_peers_at_end": bus.zenoh_peers(), "zenoh_peers_max": peers_max},
             "safety": {**guard.summary(), "drops": {p: dict(ch.drops) for p, ch in inbox.channels.items()},
                        "dropped": inbox.dropped()},
             "peer_events": [{"t_s": (e.t_mono_ns - epoch) / 1e9, "peer": e.peer, "alive": e.alive}
