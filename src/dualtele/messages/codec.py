@@ -61,8 +61,7 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     if len(buf) != SIZES[kind]:
         raise DecodeError("size", f"{len(buf)} bytes, kind {kind} is {SIZES[kind]}")
     v = np.frombuffer(buf, dtype="<f8", offset=HEADER.size)
-    total = float(v.sum())
-    if total - total != 0.0 and not np.isfinite(v).all():   # fast sum test first; exact test if it trips
+    if not np.isfinite(v).all():     # exact and silent (a summing shortcut warns on overflow)
         raise DecodeError("nonfinite", "NaN or infinite field")
     sender = SENDER_NAMES[sid]
     if kind == KIND_MASTER:
