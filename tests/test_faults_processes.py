@@ -1,7 +1,8 @@
 """Stopping and dying, with real processes over Zenoh: Ctrl-C / SIGTERM to a node or to the
 launcher stops all three within 1 s with complete outputs; SIGKILL of one node makes the other
 two go safe, write their outputs and exit 6 naming the lost peer, and `dualtele launch` says
-which node died and how. Every test is bounded and reaps its process groups.
+which node died and how; SIGSTOP of one node (frozen, its Zenoh links kept) makes the others go
+stale and resume. Every test is bounded and reaps its process groups.
 
 Tolerances (loaded 2-core host, 10-50 ms stalls):
 - STOP_S = 1.0 s is the requirement itself; a node needs ~0.1-0.3 s (end of tick, last CSV
@@ -229,3 +230,57 @@ def test_sigkill_of_one_node(tmp_path, victim):
         assert 0.3 - 0.002 <= held < 0.3 + 0.25, held
         assert d["engage"][-1] == 0.0
         print(f"SIGKILL {victim}: {n} safe after {detect * 1e3:.1f} ms ({first['to']})")
+
+
+# ------------------------------------------------------------------ SIGSTOP (a frozen peer)
+FREEZE_S = 0.5     # over safety.stale_gap (0.2 s), under the Zenoh link lease (1 s)
+STALE_GAP = 0.2
+
+
+@pytest.mark.timeout(90)
+def test_frozen_peer_goes_stale_and_the_run_resumes(tmp_path):
+    """SIGSTOP m2 for 0.5 s, then SIGCONT: a frozen process keeps its Zenoh links and token, so
+    only the arrival gap can tell. The slave and m1 go safe stale_gap after m2's last message,
+    come back once fresh data is released again, and the run ends normally (on_stale: resume)."""
+    out = tmp_path / "run"
+    la = Launch(out, transport_overrides("freeze") + RUN)
+    try:
+        wait_rows(out, 150, 60, [la.p])
+        pid = la.node_pids()["m2"]
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(FREEZE_S)
+        os.kill(pid, signal.SIGCONT)
+        text = la.finish(timeout=40)
+    finally:
+        la.cleanup()
+    assert la.p.returncode == 0, text
+    m2 = check_outputs(out, "m2")
+    s2 = stats(out, "m2")
+    assert s2["ticks"] == s2["ticks_planned"]          # it caught up and finished every tick
+    # m2's time series has one hole: its last tick before the freeze and its first after
+    gaps = np.diff(m2["t"])
+    i = int(np.argmax(gaps))
+    t_last, t_back = m2["t"][i], m2["t"][i + 1]
+    assert FREEZE_S - 0.05 <= t_back - t_last <= FREEZE_S + 0.3, (t_last, t_back)
+    assert s2["timing"]["deadline_misses"] >= 0.8 * FREEZE_S / 0.01
+    delay = {"slave": 0.02, "m1": 0.08}                # smoke.yaml: d2 and d3
+    for n in ("slave", "m1"):
+        s = stats(out, n)
+        assert s["exit"]["code"] == 0 and s["ticks"] == s["ticks_planned"], s["exit"]
+        ev = [e for e in s["safety"]["events"] if e.get("peer") == "m2"]
+        assert all(e["to"] != "lost" for e in ev), ev           # the token never dropped
+        # a host stall elsewhere in the run may have made its own short episode: take the
+        # one around the freeze
+        went = next(e for e in ev if e["to"] == "stale" and e["t_s"] > t_last)
+        back = next(e for e in ev if e["to"] == "ok" and e["t_s"] > went["t_s"])
+        # stale: never before stale_gap after m2's last message (arrival >= send), late by at
+        # most a tick, the transport and a host stall
+        assert STALE_GAP - 0.002 <= went["t_s"] - t_last <= STALE_GAP + 0.15, (n, went, t_last)
+        # back: the first fresh message must also come out of the delay line (arrival + d)
+        assert delay[n] - 0.002 <= back["t_s"] - t_back <= delay[n] + 0.15, (n, back, t_back)
+        d = check_outputs(out, n)
+        during = (d["t"] > went["t_s"] + 0.011) & (d["t"] < back["t_s"] - 0.011)
+        assert during.any() and (d["safe"][during] > 0.5).all()
+        assert d["safe"][-1] == 0.0 and d["engage"][-1] == 1.0      # ramped back in
+        print(f"frozen m2: {n} stale {1e3 * (went['t_s'] - t_last):.0f} ms after its last message, "
+              f"ok {1e3 * (back['t_s'] - t_back):.0f} ms after its first new one")
