@@ -2,15 +2,18 @@
 """Benchmark of the three-process runtime on this machine.
 
 1. Baseline: a bare Zenoh publisher and subscriber (two processes, the same QoS as the state
-   stream, a message of the same size, paced like a node) -> raw one-way latency.
+   stream, a message of the same size, paced like a node) -> raw one-way latency; and a bare
+   pacing loop (the nodes' wait_until, no work) -> the host's own period-error floor.
 2. The three nodes at 1 kHz (configs/smoke.yaml unless --config): loop period error (p50,
    p99, max), deadline misses, the shim's delay error (send -> release, minus the configured
    delay: our one-way overhead), and the delivered-delay error (send -> the first tick whose
-   controller sees the message, minus the configured delay).
+   controller sees the message, minus the configured delay); each loop's work per tick and
+   the cores the three loops need.
 3. With --agreement: experiment 1 at 1 kHz (shortened), lock-step versus three processes:
    NRMSE between their slave positions and between their F_e.
 
-Prints a table and the ratio of our one-way overhead to the raw Zenoh latency; --json writes
+Prints a table, the ratio of our one-way overhead to the raw Zenoh latency and of our period
+error to the bare loop's; --json writes
 every figure. Targets: p99 period error <= 0.5 ms, p99 delivered-delay error <= 2 ms.
 """
 
@@ -115,6 +118,23 @@ def baseline(seconds: float, rate: float) -> dict:
                 p.wait()
 
 
+# ------------------------------------------------------------------ bare pacing baseline
+def bare_loop(rate: float, seconds: float) -> dict:
+    """The host's own timing floor: the nodes' pacing (`wait_until`) with no work, no Zenoh
+    and no other process of ours. No loop of ours can be steadier than this."""
+    from dualtele.runtime.realtime import wait_until
+    Ts = int(round(1e9 / rate))
+    n = int(seconds * rate)
+    starts = np.zeros(n, dtype=np.int64)
+    epoch = time.monotonic_ns() + Ts
+    for k in range(n):
+        wait_until(epoch + k * Ts)
+        starts[k] = time.monotonic_ns()
+    late = starts - (epoch + np.arange(n, dtype=np.int64) * Ts)
+    return {"n": n, "period_error_ms": _stats_ms(np.abs(np.diff(starts) - Ts) / 1e9),
+            "late_by_a_period": int(np.sum(late > Ts))}
+
+
 # ------------------------------------------------------------------ three nodes
 def three_nodes(config: Path, overrides: list[str], out: Path, echo=None, rt_priority: int = 0) -> dict:
     from dualtele.runtime.launcher import Launcher
@@ -137,6 +157,7 @@ def timing_figures(stats: dict) -> dict:
         t = s["timing"]
         pe = t["period_error_s"]
         res["nodes"][n] = {"period_error_ms": {k: pe[k] * 1e3 for k in ("p50", "p99", "max")},
+                           "work_ms": {k: t["work_s"][k] * 1e3 for k in ("p50", "p99")},
                            "deadline_misses": t["deadline_misses"], "ticks": s["ticks"]}
         for ch, c in s["channels"].items():
             res["channels"][ch] = {
@@ -202,16 +223,28 @@ def main() -> None:
     r = raw["latency_ms"]
     print(f"raw Zenoh one-way latency ({raw['n']} msgs at {a.rate:g} Hz, {MSG_BYTES} B): "
           f"p50 {r['p50']:.3f} ms, p99 {r['p99']:.3f} ms, max {r['max']:.2f} ms")
+    bare = bare_loop(a.rate, a.raw_seconds)
+    b = bare["period_error_ms"]
+    print(f"bare pacing loop ({bare['n']} ticks at {a.rate:g} Hz, no work): period error p50 {b['p50']:.3f} ms, "
+          f"p99 {b['p99']:.3f} ms, max {b['max']:.2f} ms; {bare['late_by_a_period']} ticks late by over a period")
     with tempfile.TemporaryDirectory(prefix="dualtele-bench-") as tmp:
         stats = three_nodes(a.config, [f"timing.Ts={1 / a.rate}", f"timing.duration={a.duration}"], Path(tmp) / "rt",
                             rt_priority=a.rt_priority)
         fig = timing_figures(stats)
         print(f"\nthree nodes at {a.rate:g} Hz for {a.duration:g} s ({a.config.name}, "
               f"{'SCHED_FIFO ' + str(a.rt_priority) if a.rt_priority else 'normal priority'}):")
-        print(f"  {'node':6s} {'period error p50':>17s} {'p99':>8s} {'max':>8s}  misses / ticks")
+        print(f"  {'node':6s} {'period error p50':>17s} {'p99':>8s} {'max':>8s}  {'work p50':>9s} {'p99':>7s}"
+              f"  misses / ticks")
         for n, v in fig["nodes"].items():
-            pe = v["period_error_ms"]
-            print(f"  {n:6s} {pe['p50']:14.3f} ms {pe['p99']:8.3f} {pe['max']:8.2f}  {v['deadline_misses']} / {v['ticks']}")
+            pe, w = v["period_error_ms"], v["work_ms"]
+            print(f"  {n:6s} {pe['p50']:14.3f} ms {pe['p99']:8.3f} {pe['max']:8.2f}  {w['p50']:6.3f} ms {w['p99']:7.3f}"
+                  f"  {v['deadline_misses']} / {v['ticks']}")
+        # the loops' own demand: wall time from a tick's start to its end (preemption included),
+        # summed over the three nodes, as a share of the period times the machine's cores
+        demand = sum(v["work_ms"]["p50"] for v in fig["nodes"].values()) * a.rate / 1e3
+        fig["loop_demand_cores"] = demand
+        print(f"  loop work of the three nodes at p50: {demand:.2f} cores of {os.cpu_count()} "
+              f"(Zenoh's threads and the spin before each deadline come on top)")
         print(f"  {'channel':10s} {'d':>6s} {'shim err p50':>13s} {'p99':>7s} {'max':>7s} {'delivered err p50':>18s} {'p99':>7s} {'max':>7s}")
         for ch, c in sorted(fig["channels"].items()):
             s, d = c["shim_error_ms"], c["delivered_error_ms"]
@@ -226,6 +259,8 @@ def main() -> None:
             "shim_error_p50_ms": float(np.median([c["shim_error_ms"]["p50"] for c in fig["channels"].values()])),
             "shim_error_p99_ms": max(c["shim_error_ms"]["p99"] for c in fig["channels"].values()),
         }
+        print(f"period error p99 of the worst node = {worst['period_error_p99_ms'] / b['p99']:.2f} x the bare "
+              f"pacing loop's p99 ({b['p99']:.3f} ms)" if b["p99"] > 0 else "")
         ratio50 = worst["shim_error_p50_ms"] / r["p50"] if r["p50"] > 0 else float("nan")
         ratio99 = worst["shim_error_p99_ms"] / r["p99"] if r["p99"] > 0 else float("nan")
         print(f"\nworst over nodes/channels: period error p99 {worst['period_error_p99_ms']:.3f} ms "
@@ -233,7 +268,7 @@ def main() -> None:
         print(f"our one-way overhead (send stamp -> receipt, incl. the tick's compute before the put): "
               f"p50 {worst['shim_error_p50_ms']:.3f} ms = {ratio50:.2f} x raw Zenoh p50; "
               f"p99 {worst['shim_error_p99_ms']:.3f} ms = {ratio99:.2f} x raw p99")
-        result = {"raw": raw, "three_nodes": fig, "worst": worst, "overhead_ratio_p50": ratio50,
+        result = {"raw": raw, "bare_loop": bare, "three_nodes": fig, "worst": worst, "overhead_ratio_p50": ratio50,
                   "overhead_ratio_p99": ratio99, "rate_hz": a.rate, "duration_s": a.duration,
                   "rt_priority": a.rt_priority, "load_average": os.getloadavg()[0]}
         if a.agreement:
