@@ -45,7 +45,7 @@ def _load() -> str:
 def bench_lockstep(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "all"), repeats: int = 1) -> dict:
     from dualtele.config import build_config
     from dualtele.runtime.lockstep import run
-    from dualtele.viz.rerun_log import make_logger
+    from dualtele.viz.rerun_log import make_logger, node_columns
 
     base = {"name": "bench-rerun", "timing": {"Ts": Ts, "duration": duration},
             "delays": {"d1": 0.05, "d2": 0.02, "d3": 0.01},
@@ -60,11 +60,20 @@ def bench_lockstep(duration: float = 5.0, Ts: float = 0.001, signals=("plots", "
                                                       "signals": "plots" if variant == "off" else variant}})
                 d = Path(tmp) / f"{variant}-{rep}"
                 lg = make_logger(cfg, d)
+                # open the streams first, as the node processes do (node_logger): the first
+                # stream of a process starts the Rerun SDK (~0.3 s once), a start-up cost
+                # that would otherwise be spread over the ticks of a short run
+                startup = None
+                if lg is not None:
+                    t_open = time.perf_counter()
+                    for n in NODES:
+                        lg.prepare(n, node_columns(n))
+                    startup = time.perf_counter() - t_open
                 t0 = time.perf_counter()
                 res = run(cfg, d, observers=[lg] if lg else ())
                 wall = time.perf_counter() - t0
                 ticks = res.timing["ticks"]
-                r = {"wall_s": wall, "ticks": ticks, "wall_per_tick_us": wall / ticks * 1e6}
+                r = {"wall_s": wall, "ticks": ticks, "wall_per_tick_us": wall / ticks * 1e6, "startup_s": startup}
                 if lg is not None:
                     per_node = {n: json.loads((d / f"{n}.rerun.json").read_text()) for n in NODES}
                     r["logger_per_tick_us"] = lg.send_s / ticks * 1e6          # all three nodes
@@ -187,6 +196,8 @@ def _print_lockstep(b: dict) -> None:
     print(f"lock-step, Ts = {b['Ts_s'] * 1e3:g} ms, {b['duration_s']:g} s ({b['conditions']})")
     for v, r in b["variants"].items():
         line = f"  {v:5s}: {r['wall_per_tick_us']:7.1f} us wall/tick (+{r['wall_overhead_per_tick_us']:6.1f})"
+        if r.get("startup_s") is not None:
+            line += f", streams opened before the run in {r['startup_s'] * 1e3:.0f} ms"
         if "logger_per_tick_us" in r:
             line += (f", logger {r['logger_per_tick_us']:6.1f} us/tick for 3 nodes "
                      f"({100 * r['logger_fraction_of_1ms_tick']:.1f}% of 1 ms), "
