@@ -70,6 +70,9 @@ def report(out: Path) -> dict:
     return metrics
 
 
+MISS_WARN = 0.10     # a share of missed deadlines worth a note in the summary
+
+
 def summary(metrics: dict) -> str:
     """A few lines for the terminal."""
     def f(v, scale=1.0, fmt=".3g"):
@@ -81,6 +84,13 @@ def summary(metrics: dict) -> str:
         lines.append(f"  {n:5s} period error p50 {f(t['period_error_p50_s'], 1e3, '.3f')} ms, "
                      f"p99 {f(t['period_error_p99_s'], 1e3, '.3f')} ms, max {f(t['period_error_max_s'], 1e3, '.2f')} ms, "
                      f"deadline misses {t['deadline_misses']}")
+    nodes = metrics.get("runner", {}).get("nodes", {})
+    late = {n: v["deadline_misses"] / v["ticks"] for n, v in nodes.items() if v.get("ticks")}
+    if late and max(late.values()) > MISS_WARN:
+        lines.append(f"  note: the loops missed up to {100 * max(late.values()):.0f}% of their deadlines; a late tick "
+                     "sends its state late, which adds to that channel's delay, so this run may differ from the "
+                     "lock-step runner: lower the rate, give each node a core, or use --rt-priority "
+                     "(docs/multiprocess.md)")
     for ch, c in sorted(metrics.get("channels", {}).items()):
         if "mean" in c:
             lines.append(f"  {ch:9s} delay mean {c['mean'] * 1e3:.2f} ms, p50 {c['p50'] * 1e3:.2f}, "
