@@ -7,6 +7,7 @@ per node (`m1.csv`, `m2.csv`, `slave.csv`) with `columns.json` (names and units)
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
@@ -72,8 +73,12 @@ def prepare_run_dir(out: Path, overwrite: bool = False) -> Path:
 
 def write_json_atomic(path: Path, data: dict) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)          # e.g. a full disk: no half-written file left behind
+        raise
 
 
 def _json_default(o):
@@ -85,3 +90,38 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+class SpaceReserve:
+    """A hidden file holding some disk space from the start of a run, given back when a full
+    disk stops the run, so that the run's small closing files (a node's stats, the merged
+    metrics) can still be written. Best effort: a folder that cannot spare it gets none."""
+
+    def __init__(self, path: Path, nbytes: int):
+        self.path = Path(path)
+        self.held = False
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        except OSError:
+            return
+        try:
+            try:
+                os.posix_fallocate(fd, 0, nbytes)
+            except OSError as e:
+                if e.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
+                    raise
+                os.write(fd, bytes(nbytes))            # no fallocate here: real blocks
+            self.held = True
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+        if not self.held:
+            self.release()
+
+    def release(self) -> None:
+        self.held = False
+        try:
+            self.path.unlink()
+        except OSError:
+            pass

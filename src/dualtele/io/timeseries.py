@@ -1,20 +1,23 @@
 """Per-node time series: a fixed column schema (names and units) and a recorder.
 
 Vector signals are stored as `<name>_x`, `<name>_y` (task axes) or `<name>_1`, `<name>_2`
-(joints); a row is the node's signal vector (topology.py). The recorder appends rows to a
-preallocated buffer and, when given a path, writes them to CSV in chunks (header first) from a
-writer thread, so a run stopped early keeps every row written so far.
+(joints); a row is the node's signal vector (topology.py). The recorder keeps rows in memory
+(the lock-step runner) and/or streams them to CSV in chunks (header first) from a writer
+thread with a bounded buffer (the node processes), so a run stopped early keeps every row
+written so far, a long run needs no more memory than a short one, and a full disk ends the
+file with its last complete row.
 """
 
 from __future__ import annotations
 
 import csv
 import queue
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from dualtele.io.chunkwriter import ChunkWriter
 
 AXES = ("x", "y")
 FLUSH_S = 0.2              # a node process hands its rows to the CSV writer this often (experiment time)
@@ -44,118 +47,168 @@ class RecordError(OSError):
     """A time-series file could not be written (the message names the file and why)."""
 
 
-class Recorder:
-    """Rows in a preallocated buffer and, with a path, on disk as CSV: the header at once,
-    then chunks of `chunk_rows` rows written by a thread of the recorder's own with pyarrow's
-    CSV writer, which formats without holding the interpreter lock (numpy's savetxt held it
-    ~0.5 µs per value, stalling the loop's thread). Values are written in their shortest
-    exact form, so a file reads back bit for bit. The newest row stays in memory until the
-    next one comes, so `truncate` can still take back the rows of a tick interrupted half-way
-    through its nodes. A write failure is kept and raised (`RecordError`) by the next
-    `append`, `flush` or `close`."""
+MAX_PENDING_S = 10.0       # rows of this much run time waiting for the disk: the recorder waits for a block
+STALL_S = 1.0              # ... at most this long; then the disk cannot keep up (a write failure)
 
-    def __init__(self, columns: Columns, capacity: int, path: Path | None = None, chunk_rows: int = 1000):
+
+class Recorder:
+    """A node's rows, kept in memory (`keep`: the lock-step runner's `RunResult.data`) and/or
+    streamed to CSV (`path`) in chunks of `chunk_rows` by a writer thread (io/chunkwriter.py).
+
+    keep: one buffer of `capacity` rows, allocated zeroed (the pages are only committed as
+    rows fill them) and doubled if the run outgrows it; with a path, its rows are handed to the
+    writer as views. Stream only (`keep=False`, the node processes): rows go into blocks of
+    `chunk_rows`; a full block goes to the writer and comes back for reuse once written, so the
+    memory is a few blocks whatever the run's length. If the writer falls behind by more than
+    `max_pending_s` of rows (`row_s` apart), `append` waits for a block to come back, up to
+    STALL_S; longer counts as a write failure (the disk cannot keep up).
+
+    The newest row stays in memory until the next one comes, so `truncate` can still take
+    back the rows of a tick interrupted half-way through its nodes. A write failure is kept in
+    `error` ("disk full writing <file>"): from then on rows are counted (`dropped`) but not
+    kept, and `flush` / `close` raise `RecordError`; the file ends with its last complete row."""
+
+    def __init__(self, columns: Columns, capacity: int = 0, path: Path | None = None, chunk_rows: int = 1000,
+                 keep: bool = True, row_s: float | None = None, max_pending_s: float = MAX_PENDING_S):
+        if not keep and path is None:
+            raise ValueError("a recorder that keeps nothing needs a path")
         self.columns = columns
-        self.buf = np.full((max(capacity, 1), len(columns)), np.nan)
-        self.n = 0                # rows in buf
-        self.total = 0            # rows ever appended
-        self._queued = 0          # rows of buf handed to the writer
+        self.keep = keep
         self.path = path
         self.chunk_rows = max(1, chunk_rows)
-        self.error: str | None = None
-        self._fh = None
-        self._q: queue.SimpleQueue | None = None
+        width = len(columns)
+        rows = max(capacity, 1) if keep else self.chunk_rows
+        self.buf = np.zeros((rows, width))
+        self.n = 0                # rows in buf
+        self.total = 0            # rows appended (and kept)
+        self.dropped = 0          # rows appended after a failure (not kept)
+        self._queued = 0          # rows of buf handed to the writer
+        self._error: str | None = None
+        self._free: queue.SimpleQueue = queue.SimpleQueue()      # blocks back from the writer
+        self._blocks = 1
+        pending = (max_pending_s / row_s) if row_s else 10 * self.chunk_rows
+        self._max_blocks = max(4, int(np.ceil(pending / self.chunk_rows)) + 1)
+        self._w: ChunkWriter | None = None
         if path is not None:
             try:
-                self._fh = open(path, "wb")
-                self._fh.write((",".join(columns.names) + "\n").encode())
-                self._fh.flush()
+                self._w = ChunkWriter(path, columns.names, on_done=self._free.put)
             except OSError as e:
-                raise RecordError(f"cannot write {path}: {e.strerror}") from None
-            self._q = queue.SimpleQueue()
-            self._thread = threading.Thread(target=self._writer, name=f"csv-{Path(path).stem}", daemon=True)
-            self._thread.start()
+                raise RecordError(e.strerror) from None
+
+    @property
+    def error(self) -> str | None:
+        """Why the file could not be written (None while all is well)."""
+        if self._error is None and self._w is not None:
+            self._error = self._w.error
+        return self._error
+
+    @property
+    def rows_written(self) -> int:
+        """Complete rows on disk so far."""
+        return self._w.rows_written if self._w is not None else 0
 
     def append(self, row: np.ndarray) -> None:
-        if self.n == len(self.buf):           # grows only if the capacity was too small
-            self.buf = np.concatenate([self.buf, np.full_like(self.buf, np.nan)])
+        if self._error is not None or (self._w is not None and self._w.error is not None):
+            self._error = self._error or self._w.error
+            self.dropped += 1
+            return
+        if self.n == len(self.buf):
+            if self.keep:                                # grows only if the capacity was too small
+                self.buf = np.concatenate([self.buf, np.zeros_like(self.buf)])
+            elif not self._next_block():
+                self.dropped += 1
+                return
         self.buf[self.n] = row
         self.n += 1
         self.total += 1
-        if self._q is not None and self.n - 1 - self._queued >= self.chunk_rows:
+        if self.keep and self._w is not None and self.n - 1 - self._queued >= self.chunk_rows:
             self.flush(upto=self.n - 1)
 
+    def _next_block(self) -> bool:
+        """Stream only: hand the full block to the writer, continue in a free one."""
+        self._w.put(self.buf[self._queued:self.n], recycle=self.buf)
+        try:
+            self.buf = self._free.get_nowait()
+        except queue.Empty:
+            if self._blocks < self._max_blocks:
+                self.buf = np.empty_like(self.buf)
+                self._blocks += 1
+            else:                                        # the writer is far behind: wait a little
+                try:
+                    self.buf = self._free.get(timeout=STALL_S)
+                except queue.Empty:
+                    self._error = f"cannot keep up writing {self.path}: {self._w.rows_pending} rows waiting for the disk"
+                    return False
+        self.n = self._queued = 0
+        return True
+
     def flush(self, upto: int | None = None) -> None:
-        """Hand rows up to `upto` (default: all) to the writer."""
+        """Hand rows up to `upto` (default: all) of the buffer to the writer."""
         if self.error:
             raise RecordError(self.error)
         end = self.n if upto is None else upto
-        if self._q is not None and end > self._queued:
-            self._q.put(self.buf[self._queued:end])      # the buffer's rows below n never change
+        if self._w is not None and end > self._queued:
+            self._w.put(self.buf[self._queued:end])      # the buffer's rows below n never change
             self._queued = end
 
-    def _writer(self) -> None:
-        import pyarrow as pa
-        import pyarrow.csv as pacsv
-        opts = pacsv.WriteOptions(include_header=False)
-        names = list(self.columns.names)
-        while True:
-            block = self._q.get()
-            if block is None:
-                return
-            if self.error:
-                continue
-            try:
-                cols = np.ascontiguousarray(block.T)
-                batch = pa.RecordBatch.from_arrays([pa.array(c) for c in cols], names=names)
-                out = pa.BufferOutputStream()
-                pacsv.write_csv(batch, out, opts)
-                self._fh.write(out.getvalue())
-                self._fh.flush()
-            except OSError as e:
-                self.error = f"cannot write {self.path}: {e.strerror}"
-
     def truncate(self, n_rows: int) -> None:
-        """Forget rows from `n_rows` on (e.g. the half-filled rows of an interrupted tick)."""
-        self.n = min(self.n, max(n_rows, self._queued))
+        """Forget rows from `n_rows` on (counted from the first row; e.g. the half-filled rows of
+        an interrupted tick); rows already handed to the writer stay."""
+        base = self.total - self.n
+        self.n = min(self.n, max(n_rows - base, self._queued))
+        self.total = base + self.n
 
     def close(self) -> None:
-        """Write every row and close the file (waits for the writer)."""
-        if self._fh is None:
+        """Write every row and close the file (waits for the writer); raise RecordError if the
+        file could not be written completely."""
+        if self._w is None:
             return
         try:
-            self.flush()
+            if not self.error:
+                self.flush()
         finally:
-            self._q.put(None)
-            self._thread.join()
-            try:
-                self._fh.close()
-            except OSError as e:
-                self.error = self.error or f"cannot write {self.path}: {e.strerror}"
-            self._fh = None
+            self._w.close()
         if self.error:
             raise RecordError(self.error)
 
+    def held_bytes(self) -> int:
+        """Memory held for rows: the buffer (keep) or every block (stream only)."""
+        return self.buf.nbytes * (1 if self.keep else self._blocks)
+
     def data(self) -> dict[str, np.ndarray]:
-        """Column name -> values (kept rows only)."""
+        """Column name -> values (kept rows only; `keep` recorders)."""
+        if not self.keep:
+            raise RuntimeError("this recorder streams its rows to disk and keeps none: read the file")
         arr = self.buf[: self.n]
         return {name: arr[:, i] for i, name in enumerate(self.columns.names)}
 
 
-def read_timeseries(path: Path) -> dict[str, np.ndarray]:
-    """Read a node's CSV back (header row, then float rows). A torn last line (a writer
-    stopped mid-row: the file does not end with a newline) is ignored."""
+def read_timeseries(path: Path, columns=None) -> dict[str, np.ndarray]:
+    """Read a node's CSV back (header row, then float rows); `columns`: only these (the
+    others are skipped while parsing). The file is memory-mapped, not copied. A torn last
+    line (a writer stopped mid-row: the file does not end with a newline) is ignored."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
-    raw = Path(path).read_bytes()
-    head, _, body = raw.partition(b"\n")
-    names = next(csv.reader([head.decode()]))
-    body = body[:body.rfind(b"\n") + 1]
-    if not body:
-        return {h: np.zeros(0) for h in names}
-    t = pacsv.read_csv(pa.py_buffer(body), pacsv.ReadOptions(column_names=names),
-                       convert_options=pacsv.ConvertOptions(column_types={h: pa.float64() for h in names}))
-    return {h: t.column(h).to_numpy() for h in names}
+    with pa.memory_map(str(path)) as mm:
+        buf = mm.read_buffer()
+        raw = np.frombuffer(buf, dtype=np.uint8) if buf.size else np.zeros(0, np.uint8)
+        nl = np.flatnonzero(raw[:1 << 20] == 10)
+        head_end = int(nl[0]) if nl.size else raw.size
+        names = next(csv.reader([bytes(raw[:head_end]).decode()]))
+        want = names if columns is None else [c for c in names if c in set(columns)]
+        last = raw.size
+        while last > head_end and raw[last - 1] != 10:       # back to the end of the last whole line
+            tail = raw[max(head_end, last - 4096):last]
+            hits = np.flatnonzero(tail == 10)
+            last = (last - len(tail) + int(hits[-1]) + 1) if hits.size else last - len(tail)
+        if last <= head_end + 1:
+            return {h: np.zeros(0) for h in want}
+        body = buf.slice(head_end + 1, last - head_end - 1)
+        t = pacsv.read_csv(pa.BufferReader(body), pacsv.ReadOptions(column_names=names),
+                           convert_options=pacsv.ConvertOptions(column_types={h: pa.float64() for h in want},
+                                                                include_columns=want))
+        del raw, buf, body
+    return {h: t.column(h).to_numpy() for h in want}
 
 
 def vec(data: dict[str, np.ndarray], name: str, sfx: tuple[str, ...] = AXES) -> np.ndarray:
