@@ -135,3 +135,7 @@ class Safety(Strict):
     hold_damping: float = Q(20.0, "1/s", "slave hold in safe mode: acceleration per m/s of tip velocity", ge=0)
     ramp_out: float = Q(0.05, "s", "going safe: the law fades into the safe behaviour over this time", ge=0, le=5)
     ramp_in: float = Q(0.1, "s", "after the start and after a safe episode the law fades back in over this time", ge=0, le=5)
+    stop_ramp: float = Q(0.1, "s", "a node process that stops before its last tick (Ctrl-C, a stop request, a lost peer or "
+                         "launcher, a full disk) keeps ticking this long: the law fades into the safe behaviour (a master's "
+                         "damping, the slave's damped hold) and the whole force / torque command fades linearly to zero; "
+                         "the last command, recorded, is zero, and the devices are then disabled", ge=0, le=2)

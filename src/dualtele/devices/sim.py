@@ -3,7 +3,7 @@
 They implement `MasterDevice` / `SlaveRobot`. Each owns its physics state and advances it by
 one controller tick (with physics substeps) when the runtime calls `advance()`, then reads
 its sensors at the new state, so `observe()` only hands out the latest reading. The
-operator's intent (x_h0(t), F*(t)) is sampled on the tick grid once, at start-up; sensor
+operator's intent (x_h0(t), F*(t)) is sampled on the tick grid a block of ticks at a time; sensor
 noise is drawn in blocks from the device's own random stream (the same numbers as one draw
 a tick). Physics and sensing are the compiled kernels of devices/plant.py, with the arm's
 closed-form terms (devices/rr.py) where they reproduce Pinocchio, else Pinocchio's own.
@@ -20,7 +20,7 @@ from dualtele.devices import plant, rr
 from dualtele.devices.arm import ArmModel
 from dualtele.devices.interfaces import N_OBS, N_TRUTH
 from dualtele.devices.load import AttachedEnvironment, Hand, Wall
-from dualtele.devices.profiles import sample_axes
+from dualtele.devices.profiles import IntentBlocks
 
 NOISE_BLOCK = 4096          # sensor-noise rows drawn at a time
 
@@ -67,7 +67,10 @@ class _SimArm:
         self._noise = np.zeros((NOISE_BLOCK, 6))
         self._j = NOISE_BLOCK
         self.k = 0
+        self.intent: IntentBlocks | None = None    # a master's operator; the slave has none
         self.rest = self.exo = np.zeros((1, 2))
+        self.enabled = True        # a simulated device is powered from the start; disable() latches off
+        self.refused = 0           # commands that came after disable() (ignored)
         plant.sense(self.dp, self.st, self.tm, self._draw(), self.obs, self.tr)
 
     def _terms(self) -> None:
@@ -102,13 +105,31 @@ class _SimArm:
     def truth(self) -> np.ndarray:
         return self.tr
 
+    def enable(self) -> None:
+        """Power the actuators (a real driver: enable the amplifiers, release the brakes)."""
+        self.enabled = True
+
+    def disable(self) -> None:
+        """Zero the command and stay off: later commands are ignored (counted in `refused`)."""
+        self.cmd[:] = 0.0
+        self.enabled = False
+
+    def _command(self, u: np.ndarray) -> None:
+        if self.enabled:
+            self.cmd[:] = u
+        else:
+            self.refused += 1
+
     def advance(self) -> None:
         rnd = self._draw()
+        k = 0
+        if self.intent is not None:
+            k = self.intent.at(self.k)
+            self.rest, self.exo = self.intent.rest, self.intent.exo
         if self.coef is not None:
             plant.plant_advance(self.coef, self.dp, self.lp, self.st, self.tm, self.cmd, self.rest, self.exo,
-                                self.k, rnd, self.obs, self.tr)
+                                k, rnd, self.obs, self.tr)
         else:                                     # Pinocchio's terms between the substeps
-            k = min(self.k, len(self.rest) - 1)
             n = int(self.dp[plant.D_SUBSTEPS])
             for _ in range(n):
                 plant.plant_substep(self.dp, self.lp, self.st, self.tm, self.cmd, self.rest[k, 0], self.rest[k, 1],
@@ -124,13 +145,12 @@ class SimMasterDevice(_SimArm):
     def __init__(self, cfg: Master, timing: Timing, rng: np.random.Generator, base_dir: Path | None = None):
         op = cfg.operator
         super().__init__(cfg.device, cfg.noise, timing, rng, Hand(op.M_h, op.B_h, op.K_h).params(), +1.0, True)
-        ts = np.arange(timing.n_ticks + 1) * timing.Ts
-        self.rest = np.ascontiguousarray(sample_axes(op.rest, ts, base_dir))
-        self.exo = np.ascontiguousarray(sample_axes(op.force, ts, base_dir))
+        self.intent = IntentBlocks(op.rest, op.force, timing.Ts, timing.n_ticks, base_dir)
+        self.rest, self.exo = self.intent.rest, self.intent.exo
         self.limit = cfg.force_limit
 
     def command_force(self, f: np.ndarray) -> None:
-        self.cmd[:] = f
+        self._command(f)
 
 
 def make_environment(env: Environment):
@@ -148,4 +168,4 @@ class SimSlaveRobot(_SimArm):
         super().__init__(cfg.arm, cfg.noise, timing, rng, self.env.params(), -1.0, False)
 
     def command_torque(self, tau: np.ndarray) -> None:
-        self.cmd[:] = tau
+        self._command(tau)

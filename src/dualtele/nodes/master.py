@@ -144,4 +144,6 @@ class MasterNode:
                                                    obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
         master_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr if tr is not None else self._dummy_truth,
                     row, t_ns * 1e-9, g, self.guard.safe)
+        if self.guard.fade < 1.0:                 # a stop ramp (safety/guard.py): the whole command fades out
+            row[self.f_cmd] *= self.guard.fade
         dev.command_force(row[self.f_cmd])

@@ -145,4 +145,6 @@ class SlaveNode:
         self._started = True
         slave_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr if tr is not None else self._dummy_truth,
                    row, t_ns * 1e-9, g, self.guard.safe, hold_now)
+        if self.guard.fade < 1.0:                 # a stop ramp (safety/guard.py): the whole command fades out
+            row[self.tau] *= self.guard.fade
         rob.command_torque(row[self.tau])

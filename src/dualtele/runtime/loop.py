@@ -1,9 +1,10 @@
 """One node's tick, the same under both clocks: `NodeLoop.step(t_ns)` polls the inbox, runs
 the node's compiled tick, encodes and publishes its message, records, checks, and advances
 the device. The lock-step runner drives three of them on a simulated clock; the process
-runner drives one paced by the wall clock (runtime/process.py). Neither the clock nor run
-statistics live here: `step` is given the time, and the process runner keeps its timing in
-its own accumulator (runtime/loopstats.py).
+runner drives one paced by the wall clock (runtime/realtime.py), enables its device before
+the first tick, ramps it out at a stop (`begin_stop`, then `stop_ticks` more steps) and
+disables it at the end. Neither the clock nor run statistics live here: `step` is given the
+time, and the process runner keeps its timing in its own accumulator (runtime/tickstats.py).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class NodeLoop:
         self.timing_obs = [ob for ob in self.observers if hasattr(ob, "on_timing")]
         self.check = DivergenceCheck(cfg, node)
         self.decimate = cfg.output.decimate
+        self.stop_ticks = max(1, int(round(cfg.safety.stop_ramp / cfg.timing.Ts)))
         self.k = 0                                       # ticks stepped
         self.seq = 0
         self._wall_prev: int | None = None
@@ -67,6 +69,24 @@ class NodeLoop:
         self.inbox.warm_up()
         first_beyond(np.frombuffer(bytes(8), dtype="<f8"), np.ones(1))     # the codec's check of a bad message
         row_beyond(self.row.copy(), self.check.idx, self.check.lim)
+
+    def enable(self) -> None:
+        """Power the device before the first tick."""
+        self.device.enable()
+
+    def begin_stop(self, why: str) -> None:
+        """Ramp out from the next tick on: `stop_ticks` more ticks (safety.stop_ramp), the last
+        one commanding zero and recorded whatever the decimation; `ramping` says when it is done."""
+        self.guard.begin_stop(why, self.stop_ticks)
+
+    @property
+    def ramping(self) -> bool:
+        """A stop ramp has begun and has ticks still to run."""
+        return self.guard.stopping is not None and self.guard.ramp_left > 0
+
+    def disable(self) -> None:
+        """Zero the device's command and switch it off (the end of every run, also after a failure)."""
+        self.device.disable()
 
     def step(self, t_ns: int, wall_ns: int | None = None) -> str | None:
         """One tick at experiment time t_ns; returns why the run diverged at this tick, if it did.
@@ -85,7 +105,7 @@ class NodeLoop:
         if wall_ns is not None:
             prev, self._wall_prev = self._wall_prev, wall_ns
             period = (wall_ns - prev) * 1e-9 if prev is not None else float("nan")
-        if self.k % self.decimate == 0:
+        if self.k % self.decimate == 0 or (self.guard.stopping is not None and self.guard.ramp_left == 0):
             if self.record is not None:
                 self.record(row)
             if self.timing_obs and period is not None:

@@ -12,6 +12,10 @@ Policy (docs/faults.md): stale data is a network problem that may heal, so by de
 flows; a lost peer (its liveliness token dropped: the process died or its session closed)
 cannot rejoin (its clock, state and sequence numbers are gone), so the node holds safe for
 `lost_hold` seconds, still recording, and then asks to stop with a message naming the peer.
+
+A stop (`begin_stop`) makes the node safe for good and ramps it out: the law's weight fades
+to 0 and `fade`, the node's factor on its whole command, falls linearly to 0 over the stop
+ramp, so the devices end at rest with a zero command (docs/faults.md, "Stopping").
 """
 
 from __future__ import annotations
@@ -37,6 +41,24 @@ class SafetyGuard:
         self.first_lost: tuple[str, int] | None = None     # (peer, t_ns) of the first loss
         self.first_stale: tuple[str, int] | None = None
         self._quiet_until = -1            # every peer is ok at least until then [ns]
+        self.fade = 1.0                   # the stop ramp's factor on the whole command (1: no stop)
+        self.stopping: str | None = None  # why the node stops (None: it does not)
+        self._ramp_ticks = 0
+        self._ramp_done = 0
+
+    def begin_stop(self, why: str, ticks: int) -> None:
+        """The node stops: from the next update on it is safe whatever its peers do, the law's
+        weight g fades out no slower than `fade`, and `fade` (the node's factor on its whole
+        command) falls linearly to 0 at the `ticks`-th update (at least one)."""
+        if self.stopping is None:
+            self.stopping = why
+            self._ramp_ticks = max(1, int(ticks))
+            self._quiet_until = -1
+
+    @property
+    def ramp_left(self) -> int:
+        """Stop-ramp updates still to come (0 once the command is zero; 0 when not stopping)."""
+        return self._ramp_ticks - self._ramp_done if self.stopping is not None else 0
 
     def mark_lost(self, peer: str) -> None:
         """The runtime saw the peer's liveliness token go (called from the node loop)."""
@@ -55,12 +77,13 @@ class SafetyGuard:
             if new == STALE and self.first_stale is None:
                 self.first_stale = (p, t_ns)
         bad = self.watch.bad()
-        safe = bool(bad)
+        safe = bool(bad) or self.stopping is not None
         if safe != self.safe:
             self.events.append({"t_s": t_ns * 1e-9, "safe": safe,
-                                "why": ", ".join(f"{p} {self.watch.status[p]}" for p in bad) or "all peers ok"})
+                                "why": ", ".join(f"{p} {self.watch.status[p]}" for p in bad) or
+                                (f"stopping: {self.stopping}" if self.stopping else "all peers ok")})
             self.safe = safe
-            if safe:
+            if safe and self.stopping is None:      # a stop ramp is no episode
                 self.episodes += 1
         if safe:
             self.safe_ticks += 1
@@ -70,14 +93,21 @@ class SafetyGuard:
         self._stale_since = (self._stale_since if self._stale_since is not None else t_ns) if stale else None
         if not safe:
             self._quiet_until = self.watch.quiet_until(links)
-        return self.engage.step(safe)
+        g = self.engage.step(safe)
+        if self.stopping is not None:
+            self._ramp_done = min(self._ramp_done + 1, self._ramp_ticks)
+            self.fade = 1.0 - self._ramp_done / self._ramp_ticks
+            g = self.engage.g = min(g, self.fade)
+        return g
 
     @property
     def g(self) -> float:
         return self.engage.g
 
     def stop_reason(self, t_ns: int) -> str | None:
-        """Why the run should stop now (None: keep going)."""
+        """Why the run should stop now (None: keep going, or already stopping)."""
+        if self.stopping is not None:
+            return None
         hold = int(round(self.cfg.lost_hold * 1e9))
         if self._lost_since is not None and t_ns - self._lost_since >= hold:
             peers = sorted((p for p in self.watch.peers if self.watch.status[p] == LOST),
