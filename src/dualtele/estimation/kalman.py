@@ -19,8 +19,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
 from scipy.linalg import solve_discrete_are
 
 from dualtele.config import ObserverCfg
@@ -106,8 +104,23 @@ def observer_step(model: ObserverModel, s: ObserverState, u_prev: np.ndarray,
     return ObserverState(X, P)
 
 
+_KF: tuple = ()
+
+
+def _filterpy() -> tuple:
+    """filterpy's predict and update, imported on first use: filterpy.kalman pulls in
+    scipy.stats & co. (~45 MB per process), which the steady-gain observer (the default) never
+    needs."""
+    global _KF
+    if not _KF:
+        from filterpy.kalman import predict, update
+        _KF = (predict, update)
+    return _KF
+
+
 def recursive_step(model: ObserverModel, X: np.ndarray, P: tuple, u_prev, z_x, z_v) -> tuple[np.ndarray, tuple]:
     """The full recursion (covariance propagated) by filterpy, per axis: ((4, 2) state, covariances)."""
+    kf_predict, kf_update = _filterpy()
     cols, Ps = [], []
     for ax in range(2):
         x, Pa = kf_predict(X[:, ax:ax + 1], P[ax], model.A, model.Q,
