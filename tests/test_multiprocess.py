@@ -207,7 +207,9 @@ def test_node_rejects_bad_use(tmp_path):
 @pytest.mark.timeout(90)
 def test_ctrl_c_stops_all_three_and_keeps_outputs(tmp_path):
     """SIGINT to `dualtele launch` (a terminal's Ctrl-C): the three nodes stop early, still
-    write their outputs, and the exit codes say so."""
+    write their outputs, and the exit codes say so. Stop means safe: each ramped its device
+    out over safety.stop_ramp (0.1 s = 10 ticks): its last row is in safe mode with the law
+    faded out and a zero command (issue 12, section 4)."""
     import os
     import signal
     import subprocess
@@ -240,7 +242,12 @@ def test_ctrl_c_stops_all_three_and_keeps_outputs(tmp_path):
     for n, s in stats.items():
         assert s["exit"]["code"] == 128 + signal.SIGINT, (n, s["exit"])
         assert 0 < s["ticks"] < s["ticks_planned"]
-        assert len(read_timeseries(out / f"{n}.csv")["t"]) == s["ticks"]
+        d = read_timeseries(out / f"{n}.csv")
+        assert len(d["t"]) == s["ticks"]
+        assert s["ramp_ticks"] == 10
+        cmd = ("tau_1", "tau_2") if n == "slave" else ("F_cmd_x", "F_cmd_y")
+        assert d["engage"][-1] == 0.0 and d["safe"][-1] == 1.0, n
+        assert d[cmd[0]][-1] == 0.0 and d[cmd[1]][-1] == 0.0, n
     m = json.loads((out / "metrics.json").read_text())
     assert m["runner"]["complete"] is False
 

@@ -23,6 +23,9 @@ def process_options(fn):
                                            "save writes <out>/<node>.rrd")(fn)
 
 
+REPORT_RESERVE_BYTES = 256 * 1024   # disk space `launch` holds back for the report (metrics ~15 KB, figures ~150 KB)
+
+
 @click.command()
 @click.argument("name", type=click.Choice(["master1", "master2", "slave"]))
 @config_argument
@@ -36,10 +39,13 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
     """Run one node (master1, master2 or slave) of CONFIG as a real-time process over Zenoh.
 
     Start the three in any order; each waits for the other two (transport.start_timeout)
-    and they start together. Exit: 0 finished, 2 config/output error, 3 a peer never
-    appeared, 4 stopped at a peer's request, 5 a peer runs another experiment, 128+N stopped
-    by signal N (outputs written)."""
+    and they start together. Its log goes to stderr and to <out>/<node>.log. Exit: 0
+    finished, 2 config/output error, 3 a peer never appeared, 4 stopped at a peer's request,
+    5 a peer runs another experiment, 6 lost a peer, 7 a file could not be written (disk
+    full: the CSV keeps every complete row), 8 the launcher died, 128+N stopped by signal N
+    (outputs written; every stop ramps the device out over safety.stop_ramp)."""
     from dualtele.io.rundir import check_writable, refuse_foreign
+    from dualtele.runtime.logsink import LogSink
     from dualtele.runtime.realtime import CLI_NAMES, NodeProcess
     from dualtele.viz.rerun_log import node_logger
 
@@ -49,24 +55,41 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
     refuse_foreign(out, overwrite)
     check_writable(out)
     proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority)  # checks/clears this node's outputs
-    if overwrite:
-        for f in (f"{proc.node}.rrd", f"{proc.node}.rerun.json"):
-            (out / f).unlink(missing_ok=True)
-    logger = node_logger(cfg, proc.node, out, rerun_mode)      # None for off
-    if logger is not None:
-        proc.observers.append(logger)
+    # from here on every line (ours, click's, warnings, a traceback) goes to stderr and to
+    # <node>.log, and a lost pipe or a full disk never stops the node (runtime/logsink.py)
+    sink = LogSink(sys.__stderr__, out / f"{proc.node}.log")
+    sys.stderr = sys.stdout = sink
+    proc.log = sink
+    code = 1
     try:
-        outcome = proc.run()
-    finally:
+        if overwrite:
+            for f in (f"{proc.node}.rrd", f"{proc.node}.rerun.json"):
+                (out / f).unlink(missing_ok=True)
+        logger = node_logger(cfg, proc.node, out, rerun_mode)      # None for off
         if logger is not None:
-            logger.close()
-    click.echo(outcome.message, err=True)
-    # Every output is closed and complete here (CSV, stats, .rrd flushed, Zenoh session
-    # closed); skip the interpreter's teardown, which took 0.5-1.5 s (rerun, zenoh, pinocchio
-    # finalisers) and would break the "all nodes stop within 1 s" promise of docs/faults.md.
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(outcome.exit_code)
+            proc.observers.append(logger)
+        try:
+            outcome = proc.run()
+        finally:
+            if logger is not None:
+                logger.close()
+        code = outcome.exit_code
+        sink(outcome.message)
+        for p in sink.problems():
+            sink(f"{proc.node}: log: {p}")
+    except OutputError as e:     # e.g. the folder became unwritable: a user error, exit 2
+        sink(f"Error: {e}")
+        code = 2
+    except Exception:            # noqa: BLE001 - a bug: its traceback goes to the log too
+        import traceback
+        traceback.print_exc()
+        code = 1
+    finally:
+        sink.close(timeout=1.0)
+        # Every output is closed and complete here (CSV, stats, .rrd flushed, Zenoh session
+        # closed); skip the interpreter's teardown, which took 0.5-1.5 s (rerun, zenoh, pinocchio
+        # finalisers) and would break the "all nodes stop within 1 s" promise of docs/faults.md.
+        os._exit(code)
 
 
 @click.command()
@@ -81,7 +104,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     """Start the three nodes of CONFIG as processes, stream their logs, wait, and report.
 
     Ctrl-C stops all three (they still write their outputs)."""
-    from dualtele.io.rundir import prepare_run_dir
+    from dualtele.io.rundir import SpaceReserve, prepare_run_dir
     from dualtele.runtime.launcher import CLI_OF, Launcher, describe_exit
     from dualtele.runtime.report import report, summary
 
@@ -105,6 +128,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
         click.echo(f"launch: {signal.Signals(interrupted[0]).name} before the start; nothing was run", err=True)
         sys.exit(128 + interrupted[0])
     limit = cfg.transport.start_timeout + cfg.timing.duration * 3 + 60.0
+    reserve = SpaceReserve(out / ".launch.reserve", REPORT_RESERVE_BYTES)
     try:
         extra = (["--rerun", rerun_mode] if rerun_mode else []) + (["--rt-priority", str(rt_priority)] if rt_priority else [])
         with Launcher(config, out, overrides, extra_args=extra,
@@ -119,6 +143,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
                 codes = la.stop(grace_s=10.0)
     finally:
         release_signals()      # Python's defaults for the report
+        reserve.release()      # room for the report, should the nodes have filled the disk
     for n, c in codes.items():
         click.echo(f"launch: {CLI_OF[n]:>7}: {describe_exit(c)}", err=True)
     try:

@@ -2,8 +2,11 @@
 
 Each node is a fresh interpreter (`dualtele node ...`) in its own process
 group, so nothing is forked with an open Zenoh session and a stop reaches a node's whole
-group. `stop()` sends SIGINT (the nodes end their loop and write their outputs), then SIGKILL
-to whatever is still running after the grace period.
+group. `stop()` sends SIGINT (the nodes ramp out, end their loop and write their outputs),
+then SIGKILL to whatever is still running after the grace period. The nodes know the
+launcher's pid and stop by themselves the moment it dies (runtime/parentwatch.py); their
+logs are read to the end even when the launcher's own output is gone, and each node also
+writes its log into the run folder (`<node>.log`).
 
 Credentials per run (docs/security.md): unless the config names its own, the launcher makes a
 fresh secret (`security: password`) or a fresh CA and node certificates (`security: mtls`) in
@@ -25,6 +28,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from dualtele.entry import HELD
+from dualtele.runtime.parentwatch import ENV as PARENT_ENV
 
 
 def cli_command(python: str = sys.executable) -> list[str]:
@@ -32,6 +36,11 @@ def cli_command(python: str = sys.executable) -> list[str]:
     module twice: once as __main__, once by the subsystems that register commands), through
     the entry point that installs the signal handlers before any heavy import."""
     return [python, "-c", "from dualtele.entry import main; main()"]
+
+
+def _echo(line: str) -> None:
+    sys.stdout.write(line + "\n")     # one write per line: the three pumps' lines never interleave
+    sys.stdout.flush()
 
 
 CLI_OF = {"m1": "master1", "m2": "master2", "slave": "slave"}
@@ -45,11 +54,12 @@ class Launcher:
                  env: dict[str, str] | None = None):
         self.config, self.out = Path(config), Path(out)
         self.overrides = list(overrides)
-        self.echo = echo or (lambda s: print(s, flush=True))
+        self.echo = echo or _echo
         self.python = python
         self.wrap = wrap or {}            # node -> command prefix (e.g. ["ip", "netns", "exec", "ns1"])
         self.extra_args = list(extra_args)
-        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        # the nodes watch this process and stop (ramped out, outputs written) the moment it dies
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(env or {})}
         self.cred_dir: Path | None = None     # this run's credentials (made at the first start)
         self._creds_done = False
         self.procs: dict[str, subprocess.Popen] = {}
@@ -111,11 +121,21 @@ class Launcher:
             self.start(n)
 
     def _pump(self, node: str, p: subprocess.Popen) -> None:
+        """Read a node's log to its end, whatever happens to our own output: a node whose pipe
+        nobody reads would block on its next line once the pipe is full."""
         tag = f"[{CLI_OF[node]:>7}]"
-        for line in p.stdout:
-            line = line.rstrip("\n")
-            self.lines[node].append(line)
-            self.echo(f"{tag} {line}")
+        echo = True
+        try:
+            for line in p.stdout:
+                line = line.rstrip("\n")
+                self.lines[node].append(line)
+                if echo:
+                    try:
+                        self.echo(f"{tag} {line}")
+                    except (OSError, ValueError):       # our stdout is gone: keep reading, stop echoing
+                        echo = False
+        except (OSError, ValueError):                   # the pipe was closed on our side
+            pass
 
     def running(self) -> list[str]:
         return [n for n, p in self.procs.items() if p.poll() is None]
@@ -181,10 +201,13 @@ def describe_exit(code: int | None) -> str:
         return "ok"
     if code < 0:
         return f"killed by {signal.Signals(-code).name}"
-    from dualtele.runtime.realtime import EXIT_MISMATCH, EXIT_PEER_LOST, EXIT_PEER_TIMEOUT, EXIT_STOPPED
+    from dualtele.runtime.realtime import (EXIT_LAUNCHER_LOST, EXIT_MISMATCH, EXIT_PEER_LOST, EXIT_PEER_TIMEOUT,
+                                           EXIT_STOPPED, EXIT_WRITE_FAILED)
     known = {2: "configuration or output error", EXIT_PEER_TIMEOUT: "peer wait timed out",
              EXIT_STOPPED: "stopped early at a peer's request", EXIT_MISMATCH: "peer runs another experiment",
-             EXIT_PEER_LOST: "lost a peer (went safe, outputs written)"}
+             EXIT_PEER_LOST: "lost a peer (went safe, outputs written)",
+             EXIT_WRITE_FAILED: "could not write its time series (disk full?); stopped, complete rows kept",
+             EXIT_LAUNCHER_LOST: "its launcher died; stopped, outputs written"}
     if code in known:
         return f"exit {code}: {known[code]}"
     if code > 128:

@@ -7,16 +7,24 @@ current experiment time (poll the inbox, the compiled tick, publish, record, adv
 device). It never waits on the network: the Zenoh callbacks only append to the inbox's delay
 lines. A late tick runs at once (the loop never skips a tick: simulated physics advances one
 Ts per tick); a tick that ends after the next tick's deadline counts as a deadline miss.
-Timing statistics are kept beside the loop (runtime/loopstats.py).
+Timing statistics are kept beside the loop (runtime/tickstats.py, loopstats.py), in memory
+that does not grow with the run; the rows stream to disk (io/timeseries.py).
+
+Every stop before the last tick — a signal, a peer's stop request, a lost peer, the death of
+the launcher (runtime/parentwatch.py), a file that cannot be written — ramps the device out
+over `safety.stop_ramp` (NodeLoop.begin_stop: the last command, recorded, is zero) before the
+loop ends; the device is disabled at the end of every run. "done" goes to the peers only once
+every output is written.
 
 Outputs in the run folder: `<node>.csv` (the same columns as the lock-step runner),
-`<node>.stats.json` (timing, channels, exit) and `config.yaml`; `dualtele report` merges the
-three nodes' outputs into `columns.json`, `metrics.json` and `figures/`.
+`<node>.stats.json` (timing, channels, exit), `<node>.log` (the `node` command) and
+`config.yaml`; `dualtele report` merges the three nodes' outputs into `columns.json`,
+`metrics.json` and `figures/`.
 
 Hooks for other subsystems: `observers` (on_row / close, as in the lock-step runner),
 `NodeProcess.on_peer` (liveliness changes, on a Zenoh thread), `NodeProcess.stop` (a
-`StopFlag`; SIGINT/SIGTERM and a peer's stop request set it, the loop ends at the next tick
-and the outputs are still written).
+`StopFlag`; SIGINT/SIGTERM/SIGHUP, a peer's stop request, the launcher's death and a write
+failure set it; the loop ramps out from the next tick and the outputs are still written).
 """
 
 from __future__ import annotations
@@ -31,10 +39,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dualtele.config import Experiment, dump_yaml
-from dualtele.io.rundir import OutputError, write_json_atomic
-from dualtele.io.timeseries import FLUSH_S, Columns, Recorder
-from dualtele.runtime.loopstats import LoopStats, channel_stats
+from dualtele.io.chunkwriter import write_problem
+from dualtele.io.rundir import OutputError, SpaceReserve, write_json_atomic
+from dualtele.io.timeseries import FLUSH_S, Columns, RecordError, Recorder
+from dualtele.runtime.loopstats import channel_stats
 from dualtele.runtime.pacing import lower_timer_slack, wait_until
+from dualtele.runtime.parentwatch import ParentWatch
+from dualtele.runtime.tickstats import LoopStats
 from dualtele.topology import NODES, peers
 from dualtele.transport.delay import seconds_to_ns
 
@@ -43,6 +54,11 @@ EXIT_PEER_TIMEOUT = 3      # a peer never appeared / no start agreement
 EXIT_STOPPED = 4           # a peer asked us to stop early (outputs written)
 EXIT_MISMATCH = 5          # a peer runs another experiment under the same session id
 EXIT_PEER_LOST = 6         # a peer died (liveliness lost) or went silent (safety.on_stale = stop); outputs written
+EXIT_WRITE_FAILED = 7      # a time-series file could not be written (disk full, I/O error): stopped; the file
+#                            keeps every complete row; the stats are written if the disk has room for them
+EXIT_LAUNCHER_LOST = 8     # the launcher that started this node died: stopped, outputs written
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)     # SIGHUP: the terminal went away
+RESERVE_BYTES = 128 * 1024     # disk space held back for the stats of a run stopped by a full disk (~5-40 KB)
 CLI_NAMES = {"master1": "m1", "master2": "m2", "slave": "slave"}
 __all__ = ["NodeProcess", "run_node", "wait_until", "CLI_NAMES"]
 
@@ -63,6 +79,13 @@ class StopFlag:
 
     def __bool__(self) -> bool:
         return self._ev.is_set()
+
+
+def _print_log(line: str) -> None:
+    try:                            # logging never kills a node (runtime/logsink.py for the `node` command)
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 def node_files(out: Path, node: str) -> list[Path]:
@@ -102,7 +125,7 @@ class NodeProcess:
         self.rt_priority = rt_priority     # > 0: the loop thread runs SCHED_FIFO at this priority
         self.out = prepare_node_outputs(out_dir, node, overwrite)
         self.observers = list(observers)
-        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.log = log or _print_log
         self.stop = StopFlag()
         self.bus = None
 
@@ -130,32 +153,61 @@ class NodeProcess:
             return
         self.stop.set("signal", f"{name} received", signum)
 
+    def _on_launcher_death(self, why: str) -> None:
+        self.stop.set("launcher", why)
+
     def run(self) -> NodeOutcome:
         from dualtele.runtime.lockstep import build_nodes
         from dualtele.runtime.loop import NodeLoop
-        from dualtele.transport.zenoh_bus import PeerTimeout, StartMismatch, ZenohBus
+        from dualtele.transport.zenoh_bus import ZenohBus
 
         cfg, node = self.cfg, self.node
-        tmp = self.out / f".config.{node}.yaml"
-        tmp.write_text(dump_yaml(cfg))
-        os.replace(tmp, self.out / "config.yaml")    # identical text from every node
-        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            tmp = self.out / f".config.{node}.yaml"
+            tmp.write_text(dump_yaml(cfg))
+            os.replace(tmp, self.out / "config.yaml")    # identical text from every node
+        except OSError as e:
+            raise OutputError(f"{self.out}: cannot write config.yaml ({e.strerror})") from None
+        old = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
         from dualtele.entry import pending as early_signals
         for s in early_signals():       # received while the CLI was still importing (dualtele/entry.py)
             self._on_signal(s, None)
-        lower_timer_slack()
-        sys.setswitchinterval(0.0005)    # Zenoh callback threads get the GIL within 0.5 ms
-        devs, nodes = build_nodes(cfg)
-        dev, core = devs[node], nodes[node]
-        del devs, nodes
-        row_s = cfg.timing.Ts * cfg.output.decimate         # rows reach the file every FLUSH_S of the run
-        self.recorder = Recorder(Columns.of(node), cfg.timing.n_ticks // cfg.output.decimate + 2,
-                                 self.out / f"{node}.csv", chunk_rows=max(1, int(round(FLUSH_S / row_s))))
-        loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers)
-        self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer)
-        loop.publish = bus.publish
+        watch = ParentWatch.from_env(self._on_launcher_death)     # launched: notice the launcher's death at once
+        reserve = SpaceReserve(self.out / f".{node}.reserve", RESERVE_BYTES)
+        bus = None
         try:
-            self._raise_priority()     # before the session: Zenoh's threads inherit it
+            lower_timer_slack()
+            sys.setswitchinterval(0.0005)    # Zenoh callback threads get the GIL within 0.5 ms
+            devs, nodes = build_nodes(cfg)
+            dev, core = devs[node], nodes[node]
+            del devs, nodes
+            row_s = cfg.timing.Ts * cfg.output.decimate         # rows reach the file every FLUSH_S of the run
+            try:
+                self.recorder = Recorder(Columns.of(node), 0, self.out / f"{node}.csv", keep=False, row_s=row_s,
+                                         chunk_rows=max(1, int(round(FLUSH_S / row_s))))
+            except RecordError as e:
+                raise OutputError(str(e)) from None
+            loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers)
+            self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer)
+            loop.publish = bus.publish
+            outcome = self._session(loop, bus, reserve)
+        finally:
+            if bus is not None:
+                bus.close()
+            if watch is not None:
+                watch.close()
+            reserve.release()
+            for s, h in old.items():
+                signal.signal(s, h)
+        return outcome
+
+    def _session(self, loop, bus, reserve) -> NodeOutcome:
+        """Open the session, agree the start, run, write the outputs; "done" goes to the peers
+        only once every output is written (a node that fails before never says it is done)."""
+        from dualtele.transport.zenoh_bus import PeerTimeout, StartMismatch
+        cfg, node = self.cfg, self.node
+        self._raise_priority()     # before the session: Zenoh's threads inherit it
+        try:
             bus.open()
             self.log(f"{node}: session {cfg.transport.session_id!r} open; waiting for the peers")
             try:
@@ -165,95 +217,148 @@ class NodeProcess:
             except StartMismatch as e:
                 return NodeOutcome(EXIT_MISMATCH, f"{node}: {e}")
             except InterruptedError:
-                return NodeOutcome(128 + (self.stop.signum or 0), f"{node}: {self.stop.reason} while waiting for the peers")
+                if self.stop.kind == "launcher":
+                    return NodeOutcome(EXIT_LAUNCHER_LOST, f"{node}: {self.stop.reason} while it waited for the peers")
+                return NodeOutcome(128 + (self.stop.signum or 0),
+                                   f"{node}: {self.stop.reason} while waiting for the peers")
             bus.epoch_ns = start.epoch_ns
             self.log(f"{node}: start agreed ({'shared clock' if start.same_clock else 'clock offset by one latency'}), "
                      f"t = 0 in {(start.epoch_ns - time.monotonic_ns()) / 1e6:.0f} ms")
-            stats = self._loop(loop, bus, start)
+            loop.enable()
+            try:
+                stats = self._loop(loop, bus, start)
+            finally:
+                loop.disable()
+                for ob in self.observers:
+                    ob.close()
         finally:
-            bus.close()
-            for s, h in old.items():
-                signal.signal(s, h)
-        code, msg = EXIT_OK, f"{node}: finished at t = {stats['t_end_s']:.3f} s"
-        if self.stop.kind == "peer_lost":
-            code, msg = EXIT_PEER_LOST, f"{node}: {self.stop.reason} at t = {stats['t_end_s']:.3f} s (outputs written)"
-        elif self.stop.kind == "signal":
-            code, msg = 128 + self.stop.signum, f"{node}: stopped by {self.stop.reason} at t = {stats['t_end_s']:.3f} s (outputs written)"
-        elif self.stop.kind == "peer":
-            code, msg = EXIT_STOPPED, f"{node}: stopped early: {self.stop.reason} (outputs written)"
-        elif self.stop.kind == "diverged":
-            msg = f"{node}: run diverged ({self.stop.reason}); stopped at t = {stats['t_end_s']:.3f} s"
+            rec_problem = self._close_recorder()
+        rec = self.recorder
+        stats["record"] = {"rows": rec.total + rec.dropped, "rows_written": rec.rows_written,
+                           "rows_lost": rec.total + rec.dropped - rec.rows_written, "error": rec.error}
+        code, msg = self._exit(stats, rec_problem)
         stats["exit"] = {"code": code, "message": msg}
-        write_json_atomic(self.out / f"{node}.stats.json", stats)
+        if self.stop.kind == "write_failed":
+            reserve.release()                  # room for the stats on a full disk
+        try:
+            write_json_atomic(self.out / f"{node}.stats.json", stats)
+        except OSError as e:
+            reserve.release()
+            try:
+                write_json_atomic(self.out / f"{node}.stats.json", stats)
+            except OSError:
+                msg += f"; {node}.stats.json not written ({write_problem(self.out / f'{node}.stats.json', e)})"
+        # a finish, or a deliberate stop after losing a peer: either way our token's going is
+        # no loss for the others (they judge the lost peer themselves)
+        if not self.stop or self.stop.kind == "peer_lost":
+            bus.announce_done()
         return NodeOutcome(code, msg, stats)
+
+    def _close_recorder(self) -> str | None:
+        try:
+            self.recorder.close()
+        except RecordError as e:
+            return str(e)
+        return None
+
+    def _exit(self, stats: dict, rec_problem: str | None) -> tuple[int, str]:
+        node, stop, t = self.node, self.stop, stats["t_end_s"]
+        if rec_problem and stop.kind != "write_failed":     # failed while closing: still a failure
+            stop.kind, stop.reason = "write_failed", rec_problem
+        kind = stop.kind
+        if kind == "write_failed":
+            r = stats["record"]
+            return EXIT_WRITE_FAILED, (f"{node}: {stop.reason}; stopped at t = {t:.3f} s; the file keeps its "
+                                       f"{r['rows_written']} complete rows, the {r['rows_lost']} after them are lost")
+        if kind == "launcher":
+            return EXIT_LAUNCHER_LOST, f"{node}: {stop.reason}; stopped at t = {t:.3f} s (outputs written)"
+        if kind == "peer_lost":
+            return EXIT_PEER_LOST, f"{node}: {stop.reason} at t = {t:.3f} s (outputs written)"
+        if kind == "signal":
+            return 128 + stop.signum, f"{node}: stopped by {stop.reason} at t = {t:.3f} s (outputs written)"
+        if kind == "peer":
+            return EXIT_STOPPED, f"{node}: stopped early: {stop.reason} (outputs written)"
+        if kind == "diverged":
+            return EXIT_OK, f"{node}: run diverged ({stop.reason}); stopped at t = {t:.3f} s"
+        return EXIT_OK, f"{node}: finished at t = {t:.3f} s"
+
+    def _tell_peers(self, bus) -> None:
+        """At the start of our stop ramp: ask the peers to stop too, so that the three ramp out
+        together (a peer's own request, a lost peer and a divergence need no request here)."""
+        stop = self.stop
+        if stop.kind in ("signal", "launcher"):
+            bus.request_stop(stop.kind, f"{self.node}: {stop.reason}")
+        elif stop.kind == "write_failed":
+            bus.request_stop("write_failed", f"{self.node}: {stop.reason}")
 
     def _loop(self, loop, bus, start) -> dict:
         from dualtele.transport.zenoh_bus import experiment_hash
         cfg, node = self.cfg, self.node
         Ts_ns = seconds_to_ns(cfg.timing.Ts)
         n_ticks = cfg.timing.n_ticks
-        guard, inbox = loop.guard, loop.inbox
+        guard, inbox, rec = loop.guard, loop.inbox, self.recorder
         n_events = 0
         lost_seen: set[str] = set()
         peers_names = peers(node)
         epoch = start.epoch_ns
-        st = LoopStats(n_ticks, epoch, Ts_ns)
+        st = LoopStats(n_ticks + loop.stop_ticks, epoch, Ts_ns)
         mono = time.monotonic_ns
         stop = self.stop
         diverged = None
         progress_every = max(1, int(round(5.0 / cfg.timing.Ts)))
         peers_every = max(1, int(round(0.25 / cfg.timing.Ts)))   # a Zenoh info call, 4 per second
         peers_max = start.zenoh_peers
-        try:
-            for k in range(n_ticks + 1):
-                if stop:
+        ramp_from = None
+        k = 0
+        while True:
+            if stop and ramp_from is None:            # ramp out from this tick on
+                ramp_from = k
+                loop.begin_stop(stop.reason or stop.kind)
+                self._tell_peers(bus)
+            if ramp_from is not None:
+                if not loop.ramping:
                     break
-                deadline = epoch + k * Ts_ns
-                wait_until(deadline)
-                t0 = mono()
-                t_ns = t0 - epoch
-                alive = bus.alive
-                for p in peers_names:       # token gone (not after a clean finish): lost for good
-                    if p not in alive and p not in lost_seen and p not in bus.done:
-                        lost_seen.add(p)
-                        guard.mark_lost(p)
-                why = loop.step(t_ns, t0)
-                st.tick(k, t0, mono())
-                if why and diverged is None:
-                    diverged = f"t = {t_ns * 1e-9:.3f} s: {why}"
-                    stop.set("diverged", diverged)
-                    bus.request_stop("diverged", diverged)
-                if len(guard.events) > n_events:
-                    for ev in guard.events[n_events:]:
-                        self.log(f"{node}: safety: t = {ev['t_s']:.3f} s: " + (
-                            f"peer {ev['peer']} {ev['from']} -> {ev['to']}" if "peer" in ev else
-                            ("SAFE MODE (" + ev["why"] + ")" if ev["safe"] else "leaving safe mode, ramping in")))
-                    n_events = len(guard.events)
-                why = guard.stop_reason(t_ns)
-                if why and not stop:
-                    stop.set("peer_lost", why)
-                if bus.stop_request is not None and not stop:
-                    r = bus.stop_request
-                    if r.get("kind") == "diverged":
-                        diverged = r.get("reason")
-                        stop.set("diverged", f"{r.get('from')}: {diverged}")
-                    else:
-                        stop.set("peer", f"{r.get('from')} asked to stop ({r.get('reason')})")
-                if k % peers_every == 0:
-                    peers_max = max(peers_max, bus.zenoh_peers())
-                if k and k % progress_every == 0:
-                    self.log(f"{node}: t = {t_ns * 1e-9:.1f} s, lateness {st.late_ms(k):.2f} ms, "
-                             f"rx {', '.join(f'{p} #{inbox.channels[p].seq}' for p in peers_names)}")
-        finally:
-            for ob in self.observers:
-                ob.close()
-            if stop.kind == "signal":
-                bus.request_stop("signal", f"{node}: {stop.reason}")
-            elif not stop or stop.kind == "peer_lost":
-                # a finish, or a deliberate stop after losing a peer: either way our token's
-                # going is no loss for the others (they judge the lost peer themselves)
-                bus.announce_done()
-            self.recorder.close()
+            elif k > n_ticks:
+                break
+            deadline = epoch + k * Ts_ns
+            wait_until(deadline)
+            t0 = mono()
+            t_ns = t0 - epoch
+            alive = bus.alive
+            for p in peers_names:       # token gone (not after a clean finish): lost for good
+                if p not in alive and p not in lost_seen and p not in bus.done:
+                    lost_seen.add(p)
+                    guard.mark_lost(p)
+            why = loop.step(t_ns, t0)
+            st.tick(k, t0, mono())
+            if rec.error is not None and not stop:
+                stop.set("write_failed", rec.error)
+            if why and diverged is None and ramp_from is None:
+                diverged = f"t = {t_ns * 1e-9:.3f} s: {why}"
+                stop.set("diverged", diverged)
+                bus.request_stop("diverged", diverged)
+            if len(guard.events) > n_events:
+                for ev in guard.events[n_events:]:
+                    self.log(f"{node}: safety: t = {ev['t_s']:.3f} s: " + (
+                        f"peer {ev['peer']} {ev['from']} -> {ev['to']}" if "peer" in ev else
+                        ("SAFE MODE (" + ev["why"] + ")" if ev["safe"] else "leaving safe mode, ramping in")))
+                n_events = len(guard.events)
+            why = guard.stop_reason(t_ns)
+            if why and not stop:
+                stop.set("peer_lost", why)
+            if bus.stop_request is not None and not stop:
+                r = bus.stop_request
+                if r.get("kind") == "diverged":
+                    diverged = r.get("reason")
+                    stop.set("diverged", f"{r.get('from')}: {diverged}")
+                else:
+                    stop.set("peer", f"{r.get('from')} asked to stop ({r.get('reason')})")
+            if k % peers_every == 0:
+                peers_max = max(peers_max, bus.zenoh_peers())
+            if k and k % progress_every == 0:
+                self.log(f"{node}: t = {t_ns * 1e-9:.1f} s, lateness {st.late_ms(k):.2f} ms, "
+                         f"rx {', '.join(f'{p} #{inbox.channels[p].seq}' for p in peers_names)}")
+            k += 1
         return {
             "node": node,
             "columns": loop.columns.schema(),
@@ -262,6 +367,7 @@ class NodeProcess:
             "experiment_hash": experiment_hash(cfg),
             "ticks": int(st.ran),
             "ticks_planned": n_ticks + 1,
+            "ramp_ticks": 0 if ramp_from is None else int(st.ran) - ramp_from,
             "t_end_s": st.t_end_s,
             "diverged": diverged,
             "stop": {"kind": stop.kind, "reason": stop.reason} if stop else None,

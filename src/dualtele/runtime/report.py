@@ -1,5 +1,8 @@
 """Merge the three node processes' outputs into the run folder's `columns.json`,
-`metrics.json` (the lock-step runner's metrics plus timing statistics) and `figures/`."""
+`metrics.json` (the lock-step runner's metrics plus timing statistics) and `figures/`.
+The metrics are computed from the nodes' files (only the columns they need are read); on a
+full disk the figures are skipped (said in `metrics.json`) and a metrics.json that cannot be
+written is an OutputError naming the file."""
 
 from __future__ import annotations
 
@@ -9,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from dualtele.io.metrics import compute_metrics
+from dualtele.io.chunkwriter import write_problem
+from dualtele.io.metrics import OBJECTIVES, compute_metrics
 from dualtele.io.rundir import OutputError, write_json_atomic
 from dualtele.io.timeseries import read_timeseries
 from dualtele.topology import NODES
@@ -22,6 +26,11 @@ def _read_plain_config(out: Path) -> dict:
     if not p.is_file():
         raise OutputError(f"{out}: no config.yaml: not a run folder written by the nodes")
     return yaml.safe_load(p.read_text()) or {}
+
+
+# the columns the metrics and the figures use (a long run's files are read only in part)
+_SIGNALS = {"t", "saturated", "S", "x_sd", "F_h_hat", "F_e_hat"} | {c for _, a, d in OBJECTIVES.values() for c in (a, d)}
+REPORT_COLUMNS = {f"{s}{sfx}" for s in _SIGNALS for sfx in ("", "_x", "_y")}
 
 
 def report(out: Path) -> dict:
@@ -37,8 +46,8 @@ def report(out: Path) -> dict:
     if len({s["experiment_hash"] for s in stats.values()}) != 1:
         which = ", ".join(f"{n}: {s['experiment_hash']}" for n, s in stats.items())
         raise OutputError(f"{out}: the three nodes ran different configs ({which})")
-    data = {n: read_timeseries(out / f"{n}.csv") for n in NODES}
-    write_json_atomic(out / "columns.json", {n: stats[n]["columns"] for n in NODES})
+    data = {n: read_timeseries(out / f"{n}.csv", columns=REPORT_COLUMNS) for n in NODES}
+    _write(out / "columns.json", {n: stats[n]["columns"] for n in NODES})
     diverged = next((stats[n]["diverged"] for n in NODES if stats[n].get("diverged")), None)
     warmup = float(cfg.get("limits", {}).get("warmup", 1.0))
     metrics = compute_metrics(data, warmup, stats["slave"]["config_hash"], diverged)
@@ -53,7 +62,8 @@ def report(out: Path) -> dict:
                     "bus": s.get("bus"), "peer_events": s.get("peer_events", []), **s["timing"]}
     metrics["runner"] = {
         "kind": "realtime",
-        "complete": all(s["ticks"] == s["ticks_planned"] for s in stats.values()) and diverged is None,
+        "complete": all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values())
+                    and diverged is None,
         "nodes": nodes,
     }
     metrics["timing"] = {
@@ -64,10 +74,22 @@ def report(out: Path) -> dict:
     if cfg.get("output", {}).get("figures", True):
         from dualtele.io.figures import write_figures
         d = cfg.get("delays", {})
-        write_figures(data, out / "figures", f"{cfg.get('name', 'experiment')}: alpha = {cfg.get('alpha')}, "
-                      f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s")
-    write_json_atomic(out / "metrics.json", metrics)   # last: marks the run complete
+        try:
+            write_figures(data, out / "figures", f"{cfg.get('name', 'experiment')}: alpha = {cfg.get('alpha')}, "
+                          f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s")
+        except OSError as e:          # e.g. a full disk: the metrics matter more
+            for f in (out / "figures").glob("*.png"):
+                f.unlink(missing_ok=True)       # a half-written figure would take their room
+            metrics["figures"] = f"not written: {write_problem(out / 'figures', e)}"
+    _write(out / "metrics.json", metrics)   # last: marks the run complete
     return metrics
+
+
+def _write(path: Path, data: dict) -> None:
+    try:
+        write_json_atomic(path, data)
+    except OSError as e:
+        raise OutputError(f"{write_problem(path, e)}: no {path.name}") from None
 
 
 MISS_WARN = 0.10     # a share of missed deadlines worth a note in the summary
