@@ -50,6 +50,7 @@ def load(config: Path, overrides: tuple[str, ...]) -> Experiment:
     return load_config(config, overrides)
 
 
+EXIT_WRITE_FAILED = 7       # as a node process's (runtime/realtime.py): a file of the run could not be written
 SIGNAL_COMMANDS = ("node", "launch")    # they install their own handlers (see dualtele/entry.py)
 
 
@@ -84,8 +85,11 @@ def validate(config: Path, overrides: tuple[str, ...]) -> None:
 @user_errors
 def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no_progress: bool,
         rerun_mode: str | None) -> None:
-    """Run CONFIG in the deterministic single-process lock-step runner."""
-    from dualtele.runtime.lockstep import RunInterrupted
+    """Run CONFIG in the deterministic single-process lock-step runner.
+
+    Exit: 0 done (also when the run diverged: that is a result), 2 config/output error,
+    7 a file could not be written (disk full: stopped, complete rows kept), 130 Ctrl-C."""
+    from dualtele.runtime.lockstep import RunInterrupted, RunWriteFailed
     from dualtele.runtime.lockstep import run as run_lockstep
     from dualtele.viz.rerun_log import make_logger, remove_recordings
 
@@ -99,6 +103,9 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
     except RunInterrupted as e:
         click.echo(f"dualtele run: {e}", err=True)
         sys.exit(130)
+    except RunWriteFailed as e:
+        click.echo(f"dualtele run: {e}", err=True)
+        sys.exit(EXIT_WRITE_FAILED)
     m = result.metrics
     click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "

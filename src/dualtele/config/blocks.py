@@ -7,26 +7,21 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, field_validator
 
 from dualtele.config.base import Q, Strict, Vec2
 from dualtele.config.profiles import AxisProfiles
 
-MAX_TICKS = 10_000_000   # longest run in ticks (2.8 h at 1 kHz): the recorders hold it in memory
+MAX_TICKS = 10_000_000   # the lock-step runner keeps every recorded row in memory: at most this many (2.8 h at 1 kHz)
 
 
 class Timing(Strict):
     Ts: float = Q(0.001, "s", "controller sample time", ge=1e-5, le=0.1)
-    duration: float = Q(20.0, "s", f"experiment length (at most 24 h and {MAX_TICKS:.0e} ticks)", gt=0, le=86_400)
+    duration: float = Q(20.0, "s", f"experiment length, at most 24 h (the node processes stream their records to disk; "
+                        f"the lock-step runner `run` keeps them in memory: at most {MAX_TICKS:.0e} recorded rows)",
+                        gt=0, le=86_400)
     substeps: int = Q(1, "-", "physics integration steps per controller tick", ge=1, le=1000)
     seed: int = Q(0, "-", "seed of every random stream (sensor noise)", ge=0)
-
-    @model_validator(mode="after")
-    def _size(self) -> "Timing":
-        if self.n_ticks > MAX_TICKS:
-            raise ValueError(f"duration / Ts = {self.n_ticks:.3g} ticks, more than the limit of {MAX_TICKS:.0e} "
-                             f"(every tick is recorded in memory): shorten the run or raise Ts")
-        return self
 
     @property
     def n_ticks(self) -> int:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from dualtele.config import Experiment, dump_yaml
 from dualtele.io.rundir import prepare_run_dir, write_json_atomic
-from dualtele.io.timeseries import Columns, Recorder
+from dualtele.io.timeseries import Columns, RecordError, Recorder
 
 
 class RunWriter:
@@ -25,9 +25,23 @@ class RunWriter:
         (self.out / "columns.json").write_text(json.dumps(self.schemas, indent=1) + "\n")
         return r
 
+    def failure(self) -> str | None:
+        """Why a time series could not be written (None while all is well)."""
+        return next((r.error for r in self.recorders.values() if r.error), None)
+
+    def rows_written(self) -> dict[str, int]:
+        return {n: r.rows_written for n, r in self.recorders.items()}
+
     def close_series(self) -> None:
+        """Close every file (all of them, even when one fails); RecordError: the first failure."""
+        problem = None
         for r in self.recorders.values():
-            r.close()
+            try:
+                r.close()
+            except RecordError as e:
+                problem = problem or e
+        if problem is not None:
+            raise problem
 
     def finish(self, data: dict, metrics: dict) -> None:
         self.close_series()

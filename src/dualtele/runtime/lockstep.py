@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dualtele.config import Experiment, base_dir_of
+from dualtele.config import MAX_TICKS, ConfigError, Experiment, base_dir_of
 from dualtele.devices.sim import SimMasterDevice, SimSlaveRobot
-from dualtele.io.timeseries import Columns, Recorder
+from dualtele.io.chunkwriter import write_problem
+from dualtele.io.timeseries import Columns, RecordError, Recorder
 from dualtele.nodes.master import MasterNode
 from dualtele.nodes.slave import SlaveNode
 from dualtele.runtime.loop import NodeLoop
@@ -28,6 +29,21 @@ from dualtele.transport.memory import MemoryBus
 
 class RunInterrupted(Exception):
     """Ctrl-C during a lock-step run: every recorded row is on disk, metrics.json is not."""
+
+
+class RunWriteFailed(Exception):
+    """A run folder's file could not be written (a full disk): the run stopped there; the time
+    series keep their complete rows, metrics.json is not written (the message says so)."""
+
+
+def check_in_memory(cfg: Experiment) -> None:
+    """The lock-step runner keeps every recorded row in memory: refuse a run beyond MAX_TICKS rows."""
+    rows = cfg.timing.n_ticks // cfg.output.decimate + 1
+    if rows > MAX_TICKS:
+        raise ConfigError(f"timing: duration / Ts = {cfg.timing.n_ticks:.3g} ticks, {rows:.3g} recorded rows: more "
+                          f"than the lock-step runner keeps in memory ({MAX_TICKS:.0e} rows); shorten the run, raise "
+                          f"timing.Ts or output.decimate, or run the three node processes (`dualtele launch`), which "
+                          f"stream their rows to disk")
 
 
 @dataclass
@@ -69,6 +85,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     payload) -> payload | None` (fault-injection tests) may change or drop a publication."""
     from dualtele.io.outputs import RunWriter
 
+    check_in_memory(cfg)
     writer = RunWriter(cfg, out_dir, overwrite) if out_dir is not None else None
     n_ticks = cfg.timing.n_ticks
     Ts_ns = seconds_to_ns(cfg.timing.Ts)
@@ -87,6 +104,9 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
         bar = tqdm(total=n_ticks, unit="tick", desc=cfg.name, mininterval=0.5)
     diverged = None
     safety_stop = None
+    failed = None
+    for lp in order:
+        lp.enable()
     t0 = time.perf_counter()
     k = 0
     try:
@@ -103,20 +123,29 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
             if stop:                   # e.g. safety.on_stale = stop and a peer went silent
                 safety_stop = f"t = {t_ns * 1e-9:.3f} s: {stop}"
                 break
+            if writer is not None and k % 64 == 0 and (failed := writer.failure()):
+                break                  # a full disk: stop here, say so below
             if bar is not None and k % 1000 == 0:
                 bar.update(min(1000, n_ticks - bar.n))
     except KeyboardInterrupt:
         for r in recorders.values():
             r.truncate((k + dec - 1) // dec)     # keep the ticks before the interrupted one, whole
-        if writer is not None:
-            writer.close_series()                # every row recorded so far goes to disk
         where = f" ({out_dir}: time series up to t = {k * cfg.timing.Ts:.3f} s, no metrics.json)" if writer else ""
+        if writer is not None:
+            try:
+                writer.close_series()            # every row recorded so far goes to disk
+            except RecordError as e:
+                where = f" ({e}; the time series keep their complete rows; no metrics.json)"
         raise RunInterrupted(f"interrupted at t = {k * cfg.timing.Ts:.3f} s{where}") from None
     finally:
+        for lp in order:
+            lp.disable()
         if bar is not None:
             bar.close()
         for ob in observers:
             ob.close()
+    if failed is not None:
+        _write_failed(writer, failed, k * cfg.timing.Ts)
     wall = time.perf_counter() - t0
     data = {n: recorders[n].data() for n in NODES}
     from dualtele.io.metrics import compute_metrics
@@ -130,5 +159,19 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     for lp in order:
         metrics["safety"][lp.node]["drops"] = {p: dict(ch.drops) for p, ch in lp.inbox.channels.items()}
     if writer is not None:
-        writer.finish(data, metrics)
+        try:
+            writer.finish(data, metrics)
+        except OSError as e:           # RecordError included: the last rows, the figures or metrics.json
+            _write_failed(writer, str(e) if isinstance(e, RecordError) else write_problem(Path(e.filename or out_dir), e),
+                          k * cfg.timing.Ts)
     return RunResult(metrics, data, out_dir, timing)
+
+
+def _write_failed(writer, why: str, t: float):
+    try:
+        writer.close_series()
+    except OSError:
+        pass
+    rows = ", ".join(f"{n} {r}" for n, r in writer.rows_written().items())
+    raise RunWriteFailed(f"{why} at t = {t:.3f} s: stopped; the time series keep their complete rows ({rows}); "
+                         f"no metrics.json") from None
