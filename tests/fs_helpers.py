@@ -38,7 +38,3 @@ def tiny_tmpfs(where: Path, size_kb: int):
         if subprocess.run(["umount", str(where)], capture_output=True).returncode != 0:
             subprocess.run(["umount", "-l", str(where)], capture_output=True)
 
-
-def ends_with_whole_row(path: Path) -> bool:
-    data = path.read_bytes()
-    return data.endswith(b"\n")
