@@ -136,13 +136,13 @@ def test_a_closed_log_pipe_does_not_kill_the_node(tmp_path):
 
 
 FAULT = """\
-import dualtele.runtime.tickstats as t
-_tick = t.LoopStats.tick
-def tick(self, k, a, b):
-    if k == 150:
+import dualtele.runtime.loop as loop
+_step = loop.NodeLoop.step
+def step(self, *a, **kw):
+    if self.k == 150:
         raise RuntimeError("injected fault at tick 150")
-    _tick(self, k, a, b)
-t.LoopStats.tick = tick
+    return _step(self, *a, **kw)
+loop.NodeLoop.step = step
 """
 
 
@@ -155,7 +155,8 @@ def test_a_node_that_fails_is_never_done(tmp_path):
     inject.mkdir()
     (inject / "sitecustomize.py").write_text(FAULT)
     out = tmp_path / "run"
-    with nodes(out, transport_overrides("fail") + RUN, wrap={"m2": ["env", f"PYTHONPATH={inject}"]}) as la:
+    path = os.pathsep.join([str(inject)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))
+    with nodes(out, transport_overrides("fail") + RUN, wrap={"m2": ["env", f"PYTHONPATH={path}"]}) as la:
         la.start_all()
         codes = la.wait(timeout=60)
     assert codes["m2"] == 1, codes
@@ -166,7 +167,7 @@ def test_a_node_that_fails_is_never_done(tmp_path):
         assert s["t_end_s"] < 3.0                   # stopped soon after, not at the end (8 s)
     assert "injected fault at tick 150" in (out / "m2.log").read_text()
     d = rows_are_whole_and_contiguous(out, "m2")               # its rows up to the fault are on disk
-    assert 140 <= len(d["t"]) <= 151
+    assert len(d["t"]) == 150                                    # ticks 0-149, whole
 
 
 # ------------------------------------------------------------------ section 6: memory
