@@ -24,7 +24,7 @@ from pathlib import Path
 import numba
 
 PACKAGE = Path(__file__).resolve().parent
-KERNEL_PACKAGES = ("control", "devices", "estimation", "safety", "nodes", "messages")
+KERNEL_PACKAGES = ("control", "devices", "estimation", "safety", "nodes", "messages", "batch")
 
 
 def fingerprint() -> str:
@@ -65,18 +65,23 @@ if CACHE_DIR is None and not DISABLED:
           "they compile at every start", file=sys.stderr)
 
 
-def kernel(fn):
+def kernel(fn=None, *, parallel: bool = False, nogil: bool = False):
     """`numba.njit(cache=True)` with the cache in `CACHE_DIR`; plain Python when disabled.
+    `@kernel(parallel=True)`: numba's parallel mode, whose `numba.prange` loops run on its
+    thread pool (`numba.get_num_threads()` threads); `nogil=True`: the caller's thread lets
+    go of the interpreter lock while the kernel runs.
 
     numpy's error model: a division by zero (a singular Jacobian) gives inf/NaN as numpy
     would, for the divergence check to report, instead of raising inside the tick."""
+    if fn is None:
+        return lambda f: kernel(f, parallel=parallel, nogil=nogil)
     if DISABLED:
         return numba.njit(fn)
     if CACHE_DIR is None:
-        return numba.njit(cache=False, error_model="numpy")(fn)
+        return numba.njit(cache=False, error_model="numpy", parallel=parallel, nogil=nogil)(fn)
     saved = numba.config.CACHE_DIR
     numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
     try:
-        return numba.njit(cache=True, error_model="numpy")(fn)
+        return numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=nogil)(fn)
     finally:
         numba.config.CACHE_DIR = saved

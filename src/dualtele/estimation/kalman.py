@@ -64,10 +64,21 @@ def make_observer(m: float, b: float, k: float, sign: float, Ts: float, cfg: Obs
     return ObserverModel(A, B, Q, R, K, P0)
 
 
+_GAINS: dict = {}          # (A, Q, R) bytes -> K: a sweep builds the same few observers for every run
+
+
 def steady_gain(A: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """The gain the filter converges to: P from the filter DARE, K = P H^T (H P H^T + R)^-1."""
-    P = solve_discrete_are(A.T, H.T, Q, R)
-    return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    """The gain the filter converges to: P from the filter DARE, K = P H^T (H P H^T + R)^-1
+    (remembered per (A, Q, R) in the process; a copy is returned)."""
+    key = (A.tobytes(), Q.tobytes(), R.tobytes())
+    K = _GAINS.get(key)
+    if K is None:
+        P = solve_discrete_are(A.T, H.T, Q, R)
+        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+        if len(_GAINS) >= 256:
+            _GAINS.clear()
+        _GAINS[key] = K
+    return K.copy()
 
 
 def initial_state(model: ObserverModel) -> ObserverState:
