@@ -2,8 +2,12 @@
 point's CSV row (or the exception it raised) as it finishes; resuming, the progress bar and
 the CSV stay in :class:`dualtele.analysis.sweep.Sweep`, the same for every backend.
 
-* :class:`ProcessPool` (the default): a ``spawn`` process pool on this machine, one worker per
-  core. No server is started.
+* :class:`Batched` (the default): the batched lock-step runner (:mod:`dualtele.batch`) steps
+  many points' runs together in one compiled loop on this process's threads, one per core;
+  the points it does not cover (:func:`dualtele.batch.pack.unsupported`: Pinocchio or filterpy
+  per tick, a non-default block) run on a :class:`ProcessPool` after it. No server is started.
+* :class:`ProcessPool` (``--backend processes``): a ``spawn`` process pool on this machine, one
+  worker per core, each point run by run with the single-run lock-step runner.
 * :class:`DaskCluster` (``--cluster tcp://scheduler:8786``): the points go to a running Dask
   distributed scheduler and its workers, on as many machines as it has. Dask was chosen over
   Ray because it is pure Python, installs from PyPI in seconds with no native runtime, its
@@ -12,21 +16,23 @@ the CSV stay in :class:`dualtele.analysis.sweep.Sweep`, the same for every backe
   native runtime and its own object store, none of which a sweep of independent, small jobs
   needs.
 
-A backend that steps many runs together (a batched lock-step runner) implements the same
-``run(tasks)`` and drives :class:`dualtele.analysis.points.PointJob` objects itself.
+Every backend implements ``run(tasks)``; :class:`Batched` drives
+:class:`dualtele.analysis.points.PointJob` objects itself, so the ragged run lengths of the
+free response (an undecided point asks for a longer run) join the next call's batch.
 """
 
 from __future__ import annotations
 
 import os
 import uuid
+from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from typing import Protocol
 
 from dualtele.analysis.grid import SweepError
-from dualtele.analysis.points import PointTask, evaluate
+from dualtele.analysis.points import PointTask, analytic_point, evaluate
 
 Outcome = tuple[PointTask, "dict | BaseException"]
 
@@ -118,9 +124,175 @@ class DaskCluster:
         self.client.close()
 
 
-def make_backend(cluster: str | None, workers: int | None) -> Backend:
+class Batched:
+    """Points' runs stepped together by the batched runner, in chunks: while one chunk's
+    compiled loop runs (on numba's threads, without the interpreter lock), this thread judges
+    the previous chunk's results and packs the next. A chunk takes the pending runs of the
+    points in progress (an undecided free response asks for a longer run: run lengths are
+    ragged) plus new points, up to `chunk_points` new points, `max_ticks` ticks and
+    `max_rows` recorded rows (memory ~1.3 kB a row; a chunk is not interruptible, ~2 s on
+    two cores). Free-response runs record only the columns the verdict reads. A process pool
+    beside the batch takes the points it does not cover, whole, as soon as they are met, and,
+    in a sweep of at least `POOL_ANALYSES` points, the analyses of the others (``--analytic``;
+    fewer are analysed in this process, where no pool has to be started for them)."""
+    name = "batch"
+    POOL_ANALYSES = 8
+
+    def __init__(self, workers: int | None = None, chunk_points: int | None = None, max_ticks: int = 1_000_000,
+                 max_rows: int = 250_000):
+        from dualtele.batch.runner import threads
+        self.workers = threads(workers)
+        self.chunk_points, self.max_ticks, self.max_rows = chunk_points, max_ticks, max_rows
+        self._pool_workers = max(1, workers or os.cpu_count() or 1)
+        self._pool: ProcessPoolExecutor | None = None
+        self._singles: dict = {}                          # future -> task, on the process pool
+        self._analyses: dict = {}                         # id(job) -> future of its analysis columns
+        self._waiting: list = []                          # jobs done but for their analyses
+
+    def run(self, tasks: list[PointTask]) -> Iterator[Outcome]:
+        from concurrent.futures import ThreadPoolExecutor
+
+        from dualtele.analysis.freeresponse import judged_columns
+        from dualtele.batch.pack import pack
+        from dualtele.batch.runner import execute
+        per_chunk = self.chunk_points or min(32, max(2, -(-len(tasks) // 4)))     # >= 4 chunks to overlap
+        self._pool_analyses = len(tasks) >= self.POOL_ANALYSES
+        self._queue, self._ready = deque(tasks), []
+        free_cols = {n: judged_columns(n) for n in ("m1", "m2", "slave")}
+        flight = None                                     # (future, runs, packed)
+        with ThreadPoolExecutor(1, thread_name_prefix="dualtele-batch") as ex:
+            while True:
+                runs = yield from self._collect(per_chunk)
+                pk = None
+                if runs:
+                    try:
+                        pk = pack([c for _, _, c in runs], [free_cols if tag == "free" else None for _, tag, _ in runs])
+                    except Exception as e:                # a run the batch cannot pack: its points fail
+                        yield from self._fail(runs, e)
+                        runs = []
+                if flight is not None:
+                    done, flight = flight, None
+                    if pk is not None:
+                        flight = (ex.submit(execute, pk, self.workers), runs, pk)
+                    yield from self._finish(*done)
+                elif pk is not None:
+                    flight = (ex.submit(execute, pk, self.workers), runs, pk)
+                elif not self._ready and not self._queue:
+                    break
+                yield from self._singles_done(block=False)
+                yield from self._analysed(block=False)
+        yield from self._analysed(block=True)
+        yield from self._singles_done(block=True)
+
+    def _collect(self, per_chunk: int):
+        """The next chunk's runs: every pending run of the points fed since the last chunk,
+        then new points' runs within the budgets (a point the batch does not cover is set
+        aside for the process pool; one that cannot even be built fails here)."""
+        from dualtele.analysis.points import PointJob
+        from dualtele.batch.pack import unsupported
+        runs = [(job, tag, cfg) for job, todo in self._ready for tag, cfg in todo]
+        self._ready = []
+        ticks = sum(c.timing.n_ticks for _, _, c in runs)
+        rows = sum(c.timing.n_ticks // c.output.decimate for _, _, c in runs)
+        new = 0
+        while self._queue and new < per_chunk and ticks < self.max_ticks and rows < self.max_rows:
+            task = self._queue.popleft()
+            try:
+                job = PointJob(task)
+                todo = job.pending()
+            except Exception as e:
+                yield task, e
+                continue
+            if unsupported(job.cfg) is not None:
+                self._singles[self._submit(evaluate, task)] = task
+                continue
+            if task.analytic and self._pool_analyses:
+                self._analyses[id(job)] = self._submit(analytic_point, task)
+            new += 1
+            runs += [(job, tag, cfg) for tag, cfg in todo]
+            ticks += sum(c.timing.n_ticks for _, c in todo)
+            rows += sum(c.timing.n_ticks // c.output.decimate for _, c in todo)
+        return runs
+
+    def _finish(self, future, runs, pk):
+        """Feed a finished chunk's results to their points; yield the points that are done."""
+        from dualtele.batch.runner import results
+        try:
+            future.result()
+            res = results(pk, [tag == "scenario" for _, tag, _ in runs])
+        except Exception as e:
+            yield from self._fail(runs, e)
+            return
+        failed: dict = {}
+        for (job, tag, _), r in zip(runs, res):
+            if id(job) not in failed:
+                try:
+                    job.feed(tag, r)
+                except Exception as e:
+                    failed[id(job)] = e
+        for job in {id(j): j for j, _, _ in runs}.values():
+            try:
+                if id(job) in failed:
+                    raise failed[id(job)]
+                todo = job.pending()
+                if todo:
+                    self._ready.append((job, todo))
+                elif id(job) in self._analyses:
+                    self._waiting.append(job)
+                else:
+                    yield job.task, job.row()
+            except Exception as e:
+                self._analyses.pop(id(job), None)
+                yield job.task, e
+
+    def _analysed(self, block: bool) -> Iterator[Outcome]:
+        """The rows of simulated points whose analyses have come back."""
+        still = []
+        for job in self._waiting:
+            fu = self._analyses[id(job)]
+            if block or fu.done():
+                del self._analyses[id(job)]
+                try:
+                    yield job.task, job.row(analytic=fu.result())
+                except Exception as e:
+                    yield job.task, e
+            else:
+                still.append(job)
+        self._waiting = still
+
+    @staticmethod
+    def _fail(runs, e):
+        for job in {id(j): j for j, _, _ in runs}.values():
+            yield job.task, e
+
+    def _submit(self, fn, task: PointTask):
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self._pool_workers, mp_context=get_context("spawn"),
+                                             initializer=_init_worker)
+        return self._pool.submit(fn, task)
+
+    def _singles_done(self, block: bool) -> Iterator[Outcome]:
+        while self._singles:
+            done, _ = wait(self._singles, timeout=None if block else 0, return_when=FIRST_COMPLETED)
+            if not done:
+                return
+            for fu in done:
+                task = self._singles.pop(fu)
+                try:
+                    yield task, fu.result()
+                except Exception as e:
+                    yield task, e
+
+    def close(self, cancel: bool = False) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
+            self._pool = None
+        self._singles, self._analyses, self._waiting = {}, {}, []
+
+
+def make_backend(cluster: str | None, workers: int | None, kind: str = "batch") -> Backend:
     if cluster is None:
-        return ProcessPool(workers)
+        return Batched(workers) if kind == "batch" else ProcessPool(workers)
     if workers is not None:
         raise SweepError("--workers is for the local process pool; a cluster's workers are its own")
     return DaskCluster(cluster)

@@ -173,13 +173,18 @@ def _print_free(fr, agrees, against: str) -> None:
               help="sweep folder: sweep.csv (one row per point, appended as points finish), map.png, sweep.json")
 @click.option("--analytic", is_flag=True,
               help="also run the continuous and sampled stability analyses and the passivity test at every point")
-@click.option("--workers", type=click.IntRange(1, 256), default=None, help="local processes (default: all cores)")
+@click.option("--workers", type=click.IntRange(1, 256), default=None,
+              help="local threads of the batched runner, or processes (default: all cores)")
+@click.option("--backend", "kind", type=click.Choice(["batch", "processes"]), default="batch", show_default=True,
+              help="batch: many points' runs stepped together in one compiled loop (points it does not cover run "
+                   "in processes); processes: every run on its own in a process pool")
 @click.option("--cluster", default=None, metavar="ADDRESS",
               help="run the points on a Dask distributed scheduler, e.g. tcp://scheduler:8786 (default: local processes)")
 @click.option("--no-progress", is_flag=True, help="no progress bar")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 @user_errors
-def sweep(config: Path, overrides, varies, out, analytic, workers, cluster, no_progress, as_json) -> None:
+def sweep(config: Path, overrides, varies, out, analytic, workers, kind, cluster, no_progress,
+          as_json) -> None:
     """Free-response verdicts and scenario objectives over a parameter grid (resumable; parallel)."""
     from dualtele.analysis.backends import make_backend
     from dualtele.analysis.grid import SweepError, parse_vary
@@ -191,7 +196,7 @@ def sweep(config: Path, overrides, varies, out, analytic, workers, cluster, no_p
         axes = [parse_vary(v) for v in varies]
         sw = Sweep(to_plain(cfg), axes, out, str(config), base_dir_of(cfg), analytic)
         sw.validate_points()
-        backend = make_backend(cluster, workers)
+        backend = make_backend(cluster, workers, kind)
         if not no_progress and not as_json:
             click.echo(f"{len(sw.points)} points over {', '.join(a.label for a in axes)} -> {sw.csv_path} "
                        f"({backend.name}, {backend.workers} workers)", err=True)

@@ -89,6 +89,14 @@ def free_response_config(cfg, duration: float):
     return fr
 
 
+def judged_columns(node: str) -> list[str]:
+    """The columns of a node's time series that `judge` reads (a batched runner records only
+    these for a free-response run)."""
+    from dualtele.topology import layout
+    names = layout(node).names
+    return ["t", "saturated"] + [c for sig in SCALES for ax in ("x", "y") if (c := f"{sig}_{ax}") in names]
+
+
 def state_norm(data: dict) -> tuple[np.ndarray, np.ndarray]:
     """(t, y): the scaled Euclidean norm of every recorded state the loop has, per row."""
     t = np.asarray(data["slave"]["t"], float)

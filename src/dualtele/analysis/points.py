@@ -77,7 +77,9 @@ class PointJob:
         else:
             self.fr.feed(res)
 
-    def row(self) -> dict:
+    def row(self, analytic: dict | None = None) -> dict:
+        """The CSV row; `analytic`: the point's analysis columns if computed elsewhere
+        (:func:`analytic_point`), else they are computed here."""
         if self.pending():
             raise RuntimeError("the point still has runs pending")
         task, m, v = self.task, self.scenario.metrics, self.fr.result
@@ -91,7 +93,7 @@ class PointJob:
             row[f"rms_{o}"] = ob.get("rms")
         row["max_abs_S"] = m.get("sliding", {}).get("max_abs_S")
         if task.analytic:
-            row.update(analytic_columns(self.cfg))
+            row.update(analytic if analytic is not None else analytic_columns(self.cfg))
         row["wall_s"] = round(time.perf_counter() - self.t0, 3)
         return row
 
@@ -107,6 +109,11 @@ def analytic_columns(cfg) -> dict:
     return {"an_stable": st.stable, "an_margin": st.margin, "an_dominant": st.dominant,
             "sa_stable": sa.stable, "sa_margin": sa.margin, "sa_freq_hz": sa.modes[0].freq_hz if sa.modes else None,
             "sa_states": sa.states, "pass_min_eig": pa.min_eig, "pass_w_at_min": pa.w_at_min}
+
+
+def analytic_point(task: PointTask) -> dict:
+    """The analysis columns of a point (for a worker process, beside a batched runner)."""
+    return analytic_columns(task.config())
 
 
 def evaluate(task: PointTask) -> dict:

@@ -4,8 +4,9 @@
 * Each point runs its scenario (objectives, ``within_limits``) and its free response (the
   ``verdict``: stable, unstable or undecided, with the growth rate and its 95 % interval), see
   :mod:`dualtele.analysis.points` and :mod:`dualtele.analysis.freeresponse`.
-* Points run on a backend (:mod:`dualtele.analysis.backends`): a local ``spawn`` process pool
-  by default, or a Dask cluster. Each finished point is appended to the CSV and flushed, so an
+* Points run on a backend (:mod:`dualtele.analysis.backends`): the batched lock-step runner by
+  default (a local process pool for what it does not cover), the process pool alone, or a
+  Dask cluster. Each finished point is appended to the CSV and flushed, so an
   interrupted sweep resumes by skipping the points whose parameter values are already there.
 * ``map.png`` (:mod:`dualtele.analysis.maps`) and ``sweep.json`` summarise it.
 """
@@ -71,8 +72,9 @@ class Sweep:
             return {point_key(parse_cell(c) for c in row[:n]) for row in r if len(row) == len(self.columns)}
 
     def run(self, workers: int | None = None, progress: bool = True, backend=None) -> dict:
-        """Run the points not yet in the CSV on ``backend`` (default: the local process pool)."""
-        from dualtele.analysis.backends import ProcessPool
+        """Run the points not yet in the CSV on ``backend`` (default: the batched runner, with the
+        local process pool for the points it does not cover)."""
+        from dualtele.analysis.backends import make_backend
         try:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as e:
@@ -80,7 +82,7 @@ class Sweep:
         self.repair()
         done = self.done_keys()
         todo = [v for v in self.points if point_key(v) not in done]
-        backend = backend if backend is not None else ProcessPool(workers)
+        backend = backend if backend is not None else make_backend(None, workers)
         t0 = time.perf_counter()
         new_file = not self.csv_path.exists() or self.csv_path.stat().st_size == 0
         failures: list[str] = []
