@@ -43,8 +43,8 @@ from dualtele.nodes.slave import slave_tick
 from dualtele.safety.divergence import row_beyond
 
 # per-run integers (IR)
-R_TICKS, R_TS_NS, R_DEC, R_GAP_NS, R_HOLD_NS, R_STOP_STALE, R_RING, R_REC_OFF = range(8)
-N_IR = 8
+R_TICKS, R_TS_NS, R_DEC, R_GAP_NS, R_HOLD_NS, R_STOP_STALE, R_RING = range(7)
+N_IR = 7
 # per-run results (RES)
 X_TICKS, X_ROWS, X_DIV_NODE, X_STOP_NODE = range(4)
 N_RES = 4
@@ -60,9 +60,10 @@ N_TAB = 8
 
 @kernel
 def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row, dcoef, dp, lp, st, tm, cmd,
-            intent_off, intent_len, rest, exo, noise_off, noise_len, noise, mlim, clim, rcols, rncol, out, res, cnt):
+            intent_off, intent_len, rest, exo, noise_off, noise_len, noise, mlim, clim, rcols, rncol, out_off, out, res,
+            cnt):
     """Every tick of run r (see the module's docstring): the recorded columns rcols[r, n,
-    :rncol[r, n]] of each node's vector into out[n, ir[r, R_REC_OFF]:], the counters into
+    :rncol[r, n]] of each node's vector, row after row, into out[out_off[r, n]:], the counters into
     cnt[r], the outcome into res[r], each node's last vector into row[r]. The run is stepped
     in copies of its own state (runs on other threads write next to it)."""
     P, S, NCOEF, NTERMS = p[r].copy(), s[r].copy(), ncoef[r].copy(), nterms[r].copy()
@@ -72,7 +73,7 @@ def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row
     c_run = np.zeros(cnt.shape[1:], np.int64)
     n_ticks, ts_ns, dec = ir[r, R_TICKS], ir[r, R_TS_NS], ir[r, R_DEC]
     gap_ns, hold_ns, stop_stale = ir[r, R_GAP_NS], ir[r, R_HOLD_NS], ir[r, R_STOP_STALE] > 0
-    nring, rec0 = ir[r, R_RING], ir[r, R_REC_OFF]
+    nring = ir[r, R_RING]
     RING = np.zeros((3 * nring, mlim.shape[2]))   # the sent blocks of the last nring ticks, per node
     ni_max, nz_max = intent_len[r].max(), noise_len[r].max()
     REST, EXO, NOISE = np.zeros((3, ni_max, 2)), np.zeros((3, ni_max, 2)), np.zeros((3, nz_max, 6))
@@ -150,8 +151,10 @@ def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row
             for i in range(tab[n, T_NSENT]):
                 h[i] = rw[s0 + i]
             if rec_phase == 0:                      # 5. record, check
-                for i in range(rncol[r, n]):
-                    out[n, rec0 + nrec, i] = rw[RCOLS[n, i]]
+                nc = rncol[r, n]
+                o = out_off[r, n] + nrec * nc
+                for i in range(nc):
+                    out[o + i] = rw[RCOLS[n, i]]
                 if row_beyond(rw, CIDX[n], CLIM[n]) != -1 and div_node < 0:     # (padding: 0 <= inf)
                     div_node = n
             ni = intent_len[r, n]                   # 6. advance
@@ -181,7 +184,7 @@ def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row
 @kernel(parallel=True, nogil=True)
 def run_buckets(order, starts, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row, dcoef, dp, lp,
                 st, tm, cmd, intent_off, intent_len, rest, exo, noise_off, noise_len, noise, mlim, clim, rcols, rncol,
-                out, res, cnt):
+                out_off, out, res, cnt):
     """The runs order[starts[b]:starts[b + 1]] of each bucket b in turn, the buckets spread
     over numba's threads (one bucket per thread, balanced by the caller); the caller's thread
     does not hold the interpreter lock meanwhile."""
@@ -189,4 +192,4 @@ def run_buckets(order, starts, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nter
         for i in range(starts[b], starts[b + 1]):
             run_one(order[i], tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row, dcoef, dp, lp,
                     st, tm, cmd, intent_off, intent_len, rest, exo, noise_off, noise_len, noise, mlim, clim, rcols,
-                    rncol, out, res, cnt)
+                    rncol, out_off, out, res, cnt)

@@ -35,8 +35,23 @@ MODELLED = {"name", "description", "timing", "alpha", "delays", "m1", "m2", "sla
 NODE_INDEX = {n: i for i, n in enumerate(NODES)}
 
 
+_CLOSED: dict = {}          # Arm -> whether rr.derive reproduces it (deterministic per arm)
+
+
 def unsupported(cfg) -> str | None:
     """Why the batched loop does not cover `cfg` (None: it does), from the config alone."""
+    why = _unmodelled(cfg)
+    if why:
+        return why
+    for where, arm in (("m1.device", cfg.m1.device), ("m2.device", cfg.m2.device), ("slave.arm", cfg.slave.arm)):
+        if arm not in _CLOSED:
+            _CLOSED[arm] = arm_terms(arm)[1] is not None
+        if not _CLOSED[arm]:
+            return f"{where}: an arm the closed-form terms do not reproduce (Pinocchio per tick)"
+    return None
+
+
+def _unmodelled(cfg) -> str | None:
     for where, arm in (("m1.device", cfg.m1.device), ("m2.device", cfg.m2.device), ("slave.arm", cfg.slave.arm)):
         if arm.dynamics != "auto":
             return f"{where}.dynamics: {arm.dynamics} (Pinocchio per tick)"
@@ -46,9 +61,6 @@ def unsupported(cfg) -> str | None:
     for name, field in type(cfg).model_fields.items():
         if name not in MODELLED and getattr(cfg, name) != field.get_default(call_default_factory=True):
             return f"{name}: not at its default (the batch models constant delays and the paper's scheme)"
-    for where, arm in (("m1.device", cfg.m1.device), ("m2.device", cfg.m2.device), ("slave.arm", cfg.slave.arm)):
-        if arm_terms(arm)[1] is None:
-            return f"{where}: an arm the closed-form terms do not reproduce (Pinocchio per tick)"
     return None
 
 
@@ -132,10 +144,11 @@ def pack(cfgs, columns=None) -> Packed:
     rcols = []
     ix = cidx = None
     n_rows = np.zeros(nr, np.int64)
-    rec = n_int = n_noise = 0
+    n_out = n_int = n_noise = 0
+    out_off = np.zeros((nr, 3), np.int64)
     for r, cfg in enumerate(cfgs):
         devs, nodes = build_nodes(cfg)
-        why = unsupported(cfg) or unsupported_built(nodes, devs)
+        why = _unmodelled(cfg) or unsupported_built(nodes, devs)
         if why:
             raise ValueError(f"{cfg.name}: not covered by the batched runner: {why}")
         ts_ns = seconds_to_ns(cfg.timing.Ts)
@@ -167,12 +180,14 @@ def pack(cfgs, columns=None) -> Packed:
             noises.append(z)
         guard = nd[0].guard
         ir[r] = [n_ticks, ts_ns, dec, guard.watch.gap_ns, int(round(cfg.safety.lost_hold * 1e9)),
-                 cfg.safety.on_stale == "stop", int(dl[r].max()) + 1, rec]
+                 cfg.safety.on_stale == "stop", int(dl[r].max()) + 1]
         sel = [list(layout(n).names) if columns[r] is None else list(columns[r][n]) for n in NODES]
         names.append(sel)
         rcols.append([np.array([layout(n).names.index(c) for c in cs], np.int64) for n, cs in zip(NODES, sel)])
         n_rows[r] = n_ticks // dec + 1
-        rec += n_rows[r]
+        for i in range(3):                                  # each node's rows, one block per run
+            out_off[r, i] = n_out
+            n_out += n_rows[r] * len(sel[i])
         for key, vals in (("p", [x.P for x in nd]), ("s", [x.S for x in nd]), ("ncoef", [x.coef for x in nd]),
                           ("nterms", [x.T for x in nd]), ("obs", [d.obs for d in dv]), ("tr", [d.tr for d in dv]),
                           ("dcoef", [d.coef for d in dv]), ("dp", [d.dp for d in dv]), ("lp", [d.lp for d in dv]),
@@ -193,7 +208,8 @@ def pack(cfgs, columns=None) -> Packed:
                 clim=_pad(vecs["clim"], fill=np.inf))                          # ... whose limit is inf
     args["rcols"] = _pad(rcols, np.int64)
     args["rncol"] = np.array([[len(c) for c in rc] for rc in rcols], np.int64)
-    args["out"] = np.zeros((3, rec, int(args["rncol"].max())))
+    args["out_off"] = out_off
+    args["out"] = np.zeros(n_out)
     args["res"] = np.zeros((nr, K.N_RES), np.int64)
     args["cnt"] = np.zeros((nr, 3, K.N_CNT), np.int64)
     return Packed(list(cfgs), args, n_rows, names, checks)

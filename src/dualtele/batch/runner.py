@@ -92,13 +92,14 @@ def _result(pk, r: int, with_metrics: bool, timing: dict):
     from dualtele.runtime.lockstep import RunResult
     a, cfg = pk.args, pk.cfgs[r]
     ticks, rows, div_node, stop_node = (int(v) for v in a["res"][r])
-    rec0 = int(a["ir"][r, K.R_REC_OFF])
     ts_ns = int(a["ir"][r, K.R_TS_NS])
     t_last = (ticks - 1) * ts_ns * 1e-9
     data = {}
     for i, n in enumerate(NODES):
-        block = a["out"][i, rec0:rec0 + rows]
-        data[n] = {name: block[:, c] for c, name in enumerate(pk.columns[r][i])}
+        names = pk.columns[r][i]
+        off = int(a["out_off"][r, i])
+        block = a["out"][off:off + rows * len(names)].reshape(rows, len(names))
+        data[n] = {name: block[:, c] for c, name in enumerate(names)}
     diverged = None
     if div_node >= 0:                                      # the row that left the limits: the node's last
         last = a["row"][r, div_node, :len(layout(NODES[div_node]))]
