@@ -1,13 +1,23 @@
-"""Benchmark: sweep throughput and the sampled-loop eigensolver.
+"""Benchmark: sweep throughput of the batched runner against the process pool, and the
+sampled-loop eigensolver.
 
-1. The grid of issue 11 (experiment 1 at 100 Hz, d1 = 0.1:0.7:0.2, K_e = 50, 150, 300; 12
-   points). "scenario" is today's process-pool sweep unit: one 10 s scenario run per point
-   (the baseline a batched runner is measured against); "sweep" is what `dualtele sweep` now
-   does per point (scenario + free response). Points per second, and the ratio.
-2. The sampled-loop eigensolve: states and seconds at 100 Hz and 1 kHz, and the dense/sparse
+1. The grid of issue 11: experiment 1 at 100 Hz, d1 = 0.1:0.7:0.2, K_e = 50, 150, 300 (12
+   points), each point what `dualtele sweep` runs: a 10 s scenario run plus its free-response
+   runs. Points per second of
+   * the process pool (`--backend processes`: a spawn pool, one worker per core, every run on
+     its own), as a sweep uses it: the workers are started for the sweep (the baseline);
+   * the batched runner (the default backend) in a process that has run a sweep before
+     ("warm": its modules imported, its compiled loop loaded), and in a fresh process
+     ("cold": the interpreter's imports of the batch and the kernels' load from the on-disk
+     cache included; the cache itself is filled beforehand);
+   * the batched runner on one thread, and as one batched process per core (spawned for the
+     sweep, half the points each): the threads-or-processes choice.
+2. A larger grid (7 x 7 points) for the throughput once fixed costs are spread out.
+3. The sampled-loop eigensolve: states and seconds at 100 Hz and 1 kHz, and the dense/sparse
    ratio at a size where both are practical.
 
-Ratios are against baselines measured in the same run. Hold /tmp/dualtele-heavy.lock:
+Every figure is the best of `--repeat` runs (the machine is shared); ratios are against the
+pool measured in the same run. Hold /tmp/dualtele-heavy.lock:
     flock /tmp/dualtele-heavy.lock python scripts/bench_sweep.py
 """
 
@@ -15,6 +25,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -22,41 +35,75 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 EXP1 = ROOT / "configs" / "paper" / "exp1.yaml"
-GRID = [(d1, ke) for d1 in (0.1, 0.3, 0.5, 0.7) for ke in (50, 150, 300)]
+GRID = ("d1=0.1:0.7:0.2", "env.K_e=50,150,300")
+BIG_GRID = ("d1=0.1:0.7:0.1", "env.K_e=50,100,150,200,250,300,350")
 
 
-def scenario_point(args) -> float:
-    from dualtele.config import load_config
-    from dualtele.runtime.lockstep import run
-    d1, ke, T = args
-    cfg = load_config(EXP1, [f"delays.d1={d1}", f"env.K_e={ke}", f"timing.duration={T}"])
-    run(cfg, out_dir=None)
-    return 1.0
-
-
-def timed_pool(fn, items, workers: int) -> float:
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
-        list(ex.map(fn, items))
-    return time.perf_counter() - t0
-
-
-def sweep_points(workers: int) -> tuple[float, dict]:
-    from dualtele.analysis.backends import ProcessPool
+def tasks(grid=GRID):
     from dualtele.analysis.grid import parse_vary
     from dualtele.analysis.sweep import Sweep
     from dualtele.config import base_dir_of, load_config, to_plain
-    import tempfile
     cfg = load_config(EXP1, ["timing.duration=10"])
-    axes = [parse_vary("d1=0.1:0.7:0.2"), parse_vary("env.K_e=50,150,300")]
-    with tempfile.TemporaryDirectory() as d:
-        sw = Sweep(to_plain(cfg), axes, Path(d), str(EXP1), base_dir_of(cfg))
-        t0 = time.perf_counter()
-        s = sw.run(progress=False, backend=ProcessPool(workers))
-        return time.perf_counter() - t0, s
+    sw = Sweep(to_plain(cfg), [parse_vary(v) for v in grid], Path(tempfile.mkdtemp()), str(EXP1), base_dir_of(cfg))
+    return [sw.task(v) for v in sw.points]
 
 
-def eigen_times() -> list[tuple[str, int, str, float]]:
+def timed(backend, ts) -> tuple[float, list]:
+    """Wall time of a backend over the tasks, and their rows (failures raise)."""
+    t0 = time.perf_counter()
+    try:
+        rows = [r for _, r in backend.run(ts)]
+    finally:
+        backend.close()
+    dt = time.perf_counter() - t0
+    bad = [r for r in rows if isinstance(r, BaseException)]
+    if bad:
+        raise RuntimeError(f"{len(bad)} points failed: {bad[0]!r}")
+    return dt, rows
+
+
+def half(args) -> int:
+    """One batched process per core: its share of the points on one thread."""
+    from dualtele.analysis.backends import Batched
+    part, n_parts, grid = args
+    ts = tasks(grid)[part::n_parts]
+    timed(Batched(1), ts)
+    return len(ts)
+
+
+def per_core_processes(workers: int, grid=GRID) -> float:
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
+        list(ex.map(half, [(i, workers, grid) for i in range(workers)]))
+    return time.perf_counter() - t0
+
+
+COLD = """
+import time, sys
+t0 = time.perf_counter()
+sys.path.insert(0, {root!r})
+from scripts.bench_sweep import tasks, timed
+from dualtele.analysis.backends import Batched
+ts = tasks()
+t1 = time.perf_counter()
+dt, rows = timed(Batched({workers}), ts)
+print(dt, time.perf_counter() - t0)
+"""
+
+
+def cold(workers: int) -> tuple[float, float]:
+    """(backend seconds, whole fresh process's seconds from its first import)."""
+    out = subprocess.run([sys.executable, "-c", COLD.format(root=str(ROOT), workers=workers)],
+                         capture_output=True, text=True, check=True, cwd=ROOT).stdout.split()
+    return float(out[0]), float(out[1])
+
+
+def best(fn, n: int):
+    vals = [fn() for _ in range(n)]
+    return min(vals, key=lambda v: v[0] if isinstance(v, tuple) else v)
+
+
+def eigen_times() -> list[tuple[str, int, str, float, float]]:
     from dualtele.analysis import sampled_spectrum as SS
     from dualtele.config import load_config
     out = []
@@ -76,16 +123,46 @@ def eigen_times() -> list[tuple[str, int, str, float]]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per figure (the best is shown)")
+    ap.add_argument("--no-big", action="store_true", help="skip the larger grid")
     ap.add_argument("--no-eigen", action="store_true", help="skip the eigensolver timings")
     a = ap.parse_args()
-    n = len(GRID)
-    t_scen = timed_pool(scenario_point, [(d1, ke, 10.0) for d1, ke in GRID], a.workers)
-    t_sweep, s = sweep_points(a.workers)
-    print(f"grid of issue 11: {n} points, exp1 at 100 Hz, {a.workers} workers")
-    print(f"  scenario runs only (10 s each, process pool): {t_scen:6.1f} s  {n / t_scen:5.2f} points/s  (baseline)")
-    print(f"  dualtele sweep (scenario + free response):    {t_sweep:6.1f} s  {n / t_sweep:5.2f} points/s  "
-          f"ratio {t_scen / t_sweep:.2f}x the baseline's rate")
-    print(f"  free-response verdicts: {s['stable']} stable, {s['unstable']} unstable, {s['undecided']} undecided")
+    from dualtele.analysis.backends import Batched, ProcessPool
+    w = a.workers
+    subprocess.run([sys.executable, "-c", "from scripts.bench_sweep import tasks, timed\n"
+                    "from dualtele.analysis.backends import Batched\ntimed(Batched(), tasks()[:1])"],
+                   check=True, cwd=ROOT)                 # fill the kernels' on-disk cache (compiles once)
+    ts = tasks()
+    n = len(ts)
+    t_pool, rows_pool = best(lambda: timed(ProcessPool(w), ts), a.repeat)
+    timed(Batched(w), ts)                                # this process: imports, kernels loaded
+    t_warm, rows_batch = best(lambda: timed(Batched(w), ts), a.repeat)
+    t_cold, t_cold_all = best(lambda: cold(w), a.repeat)
+    t_one, _ = best(lambda: timed(Batched(1), ts), a.repeat)
+    t_procs = best(lambda: per_core_processes(w), a.repeat)
+    same = ([{k: v for k, v in r.items() if k != "wall_s"} for r in sorted(rows_pool, key=str)] ==
+            [{k: v for k, v in r.items() if k != "wall_s"} for r in sorted(rows_batch, key=str)])
+    verdicts = {v: sum(1 for r in rows_batch if r["verdict"] == v) for v in ("stable", "unstable", "undecided")}
+    print(f"grid of issue 11: {n} points (exp1, 100 Hz, 10 s scenario + free response), {w} cores, "
+          f"best of {a.repeat}, load average %.2f %.2f %.2f" % os.getloadavg())
+
+    def line(label, t):
+        print(f"  {label:58s} {t:7.3f} s {n / t:7.1f} points/s  {t_pool / t:6.1f}x")
+    line("process pool, workers spawned for the sweep (baseline)", t_pool)
+    line(f"batched, {w} threads, warm process", t_warm)
+    line(f"batched, {w} threads, fresh process (backend only)", t_cold)
+    line(f"batched, {w} threads, fresh process (from its first import)", t_cold_all)
+    line("batched, 1 thread, warm process", t_one)
+    line(f"batched, {w} processes x 1 thread, spawned for the sweep", t_procs)
+    print(f"  rows equal to the pool's (all but wall_s): {same}; verdicts {verdicts}")
+    if not a.no_big:
+        big = tasks(BIG_GRID)
+        tp, _ = timed(ProcessPool(w), big)
+        tb, _ = best(lambda: timed(Batched(w), big), a.repeat)
+        tq = per_core_processes(w, BIG_GRID)
+        print(f"grid of {len(big)} points (d1 = 0.1:0.7:0.1 x 7 K_e), same runs per point:")
+        print(f"  process pool {tp:6.2f} s {len(big) / tp:6.1f} points/s; batched {w} threads, warm {tb:6.2f} s "
+              f"{len(big) / tb:6.1f} points/s ({tp / tb:.1f}x); {w} batched processes {tq:6.2f} s ({tp / tq:.1f}x)")
     if a.no_eigen:
         return
     print("sampled-loop eigensolve (build + solve):")
