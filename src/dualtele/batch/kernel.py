@@ -28,7 +28,8 @@ no malformed message, no jitter (the packing refuses what it does not cover, bat
 
 Arrays: per run r and node n (0 m1, 1 m2, 2 slave) the node's and the device's vectors as
 the single-run objects hold them (`P`, `S`, ...), padded to the widest; ragged per-run data
-(operator intent, noise rows, rings, recordings) in flat arrays with offsets.
+(operator intent, noise rows, recordings) in flat arrays with offsets. A run's rings of sent
+blocks live in the kernel, `max(D) + 1` ticks deep.
 """
 
 from __future__ import annotations
