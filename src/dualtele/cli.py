@@ -142,7 +142,8 @@ def _register() -> None:
     for mod in ("dualtele.analysis.commands",    # passivity, stability, sweep
                 "dualtele.runtime.commands",     # node, launch, report
                 "dualtele.transport.commands",   # keys, certs
-                "dualtele.viz.commands"):        # view
+                "dualtele.viz.commands",         # view
+                "dualtele.transport.netem_commands"):   # netns
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as e:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numba
 
 PACKAGE = Path(__file__).resolve().parent
-KERNEL_PACKAGES = ("control", "devices", "estimation", "safety", "nodes", "messages")
+KERNEL_PACKAGES = ("control", "devices", "estimation", "safety", "nodes", "messages", "network", "batch")
 
 
 def fingerprint() -> str:
@@ -37,13 +37,11 @@ def fingerprint() -> str:
 
 
 def _writable(d: Path) -> bool:
+    from dualtele.io.rundir import OutputError, check_writable
     try:
-        d.mkdir(parents=True, exist_ok=True)
-        probe = d / f".probe-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
+        check_writable(d)
         return True
-    except OSError:
+    except OutputError:
         return False
 
 
@@ -55,7 +53,22 @@ def cache_dir() -> Path | None:
     else:
         root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "dualtele" / "kernels"
     d = root / fingerprint()
+    if not d.is_dir() and _writable(d):
+        _prune(root, keep=d)
     return d if _writable(d) else None
+
+
+def _prune(root: Path, keep: Path, age_s: float = 7 * 86400) -> None:
+    """Remove the caches of other source versions untouched for a week (each edit of a kernel
+    module starts a new one; a user's upgrade leaves the old one behind)."""
+    import shutil
+    import time
+    for old in root.iterdir():
+        try:
+            if old != keep and old.is_dir() and time.time() - old.stat().st_mtime > age_s:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            pass
 
 
 DISABLED = bool(int(os.environ.get("NUMBA_DISABLE_JIT", "0") or "0"))
@@ -65,18 +78,23 @@ if CACHE_DIR is None and not DISABLED:
           "they compile at every start", file=sys.stderr)
 
 
-def kernel(fn):
+def kernel(fn=None, *, parallel: bool = False, nogil: bool = False):
     """`numba.njit(cache=True)` with the cache in `CACHE_DIR`; plain Python when disabled.
+    `@kernel(parallel=True)`: numba's parallel mode, whose `numba.prange` loops run on its
+    thread pool (`numba.get_num_threads()` threads); `nogil=True`: the caller's thread lets
+    go of the interpreter lock while the kernel runs.
 
     numpy's error model: a division by zero (a singular Jacobian) gives inf/NaN as numpy
     would, for the divergence check to report, instead of raising inside the tick."""
+    if fn is None:
+        return lambda f: kernel(f, parallel=parallel, nogil=nogil)
     if DISABLED:
         return numba.njit(fn)
     if CACHE_DIR is None:
-        return numba.njit(cache=False, error_model="numpy")(fn)
+        return numba.njit(cache=False, error_model="numpy", parallel=parallel, nogil=nogil)(fn)
     saved = numba.config.CACHE_DIR
     numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
     try:
-        return numba.njit(cache=True, error_model="numpy")(fn)
+        return numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=nogil)(fn)
     finally:
         numba.config.CACHE_DIR = saved

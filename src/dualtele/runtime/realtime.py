@@ -187,7 +187,8 @@ class NodeProcess:
                                          chunk_rows=max(1, int(round(FLUSH_S / row_s))))
             except RecordError as e:
                 raise OutputError(str(e)) from None
-            loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers)
+            loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers,
+                            measure_only=cfg.transport.impairment == "netem")
             self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer)
             loop.publish = bus.publish
             outcome = self._session(loop, bus, reserve)
@@ -374,8 +375,9 @@ class NodeProcess:
             "start": {"same_clock": start.same_clock, "waited_s": start.waited_s,
                       "epoch_mono_ns": int(epoch)},   # t = 0 on this host's monotonic clock
             "timing": st.timing(cfg.timing.Ts),
-            "channels": channel_stats(inbox, cfg.delays),
+            "channels": channel_stats(inbox),
             "bus": {"published": bus.counters.published, "publish_errors": bus.counters.publish_errors,
+                    "publish_dropped": bus.counters.publish_dropped,
                     "early_samples": bus.counters.foreign, "zenoh_peers_at_start": start.zenoh_peers,
                     "zenoh_peers_at_end": bus.zenoh_peers(), "zenoh_peers_max": peers_max,
                     "rejected": dict(bus.counters.rejected)},      # refused by security / control checks

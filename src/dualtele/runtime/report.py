@@ -77,6 +77,9 @@ def report(out: Path) -> dict:
         try:
             write_figures(data, out / "figures", f"{cfg.get('name', 'experiment')}: alpha = {cfg.get('alpha')}, "
                           f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s")
+            from dualtele.io.channel_figure import write_network_figure
+            write_network_figure(metrics["channels"], out / "figures" / "network.png",
+                                 f"{cfg.get('name', 'experiment')}: channel delays (three processes)")
         except OSError as e:          # e.g. a full disk: the metrics matter more
             for f in (out / "figures").glob("*.png"):
                 f.unlink(missing_ok=True)       # a half-written figure would take their room
@@ -113,14 +116,8 @@ def summary(metrics: dict) -> str:
                      "sends its state late, which adds to that channel's delay, so this run may differ from the "
                      "lock-step runner: lower the rate, give each node a core, or use --rt-priority "
                      "(docs/multiprocess.md)")
-    for ch, c in sorted(metrics.get("channels", {}).items()):
-        if "mean" in c:
-            lines.append(f"  {ch:9s} delay mean {c['mean'] * 1e3:.2f} ms, p50 {c['p50'] * 1e3:.2f}, "
-                         f"p99 {c['p99'] * 1e3:.2f}, max {c['max'] * 1e3:.2f} (configured "
-                         f"{c.get('configured_s', float('nan')) * 1e3:.0f} ms), accepted {c['accepted']}/{c['received']}"
-                         + (f", drops {c['drops']}" if c.get("drops") else ""))
-        else:
-            lines.append(f"  {ch:9s} no messages")
+    from dualtele.io.channels import channel_lines
+    lines += channel_lines(metrics.get("channels", {}))
     return "\n".join(lines)
 
 
