@@ -68,6 +68,9 @@ def ks_two_sample(a: np.ndarray, b: np.ndarray, shift_ns: float = 0.0) -> dict:
     x, w = x[order], w[order]
     last = np.r_[x[1:] != x[:-1], True]           # the CDFs' difference after each distinct point
     D = float(np.max(np.abs(np.cumsum(w)[last])))
-    from scipy.stats import kstwobign
+    # the Kolmogorov distribution's survival function (scipy.stats.kstwobign.sf, the same
+    # values): scipy.special loads in ~30 ms, scipy.stats in ~0.5 s, which a node would pay at
+    # its stop, inside the 1 s it has to stop in (docs/faults.md)
+    from scipy.special import kolmogorov
     en = np.sqrt(na * nb / (na + nb))
-    return {"D": D, "p": float(kstwobign.sf(en * D)), "n": na, "m": nb}
+    return {"D": D, "p": float(kolmogorov(en * D)), "n": na, "m": nb}
