@@ -19,6 +19,7 @@ import numpy as np
 from dualtele.runtime.loopstats import stats as exact_stats
 
 RAW_TICKS = 1 << 16
+FOLD_TICKS = 1 << 12                          # ticks summarised per pass of a fold
 LO_S, HI_S, RATIO = 1e-8, 1e3, 1.005          # histogram range [s] and bin ratio
 N_BINS = int(math.ceil(math.log(HI_S / LO_S) / math.log(RATIO))) + 2     # + below LO, above HI
 _LOG_LO, _LOG_R = math.log(LO_S), math.log(RATIO)
@@ -86,8 +87,14 @@ class LoopStats:
         self.ran = k + 1
 
     def _fold(self, m: int) -> None:
-        """Summarise the block's first m ticks (ticks folded .. folded + m - 1)."""
-        starts, ends = self.starts[:m], self.ends[:m]
+        """Summarise the block's first m ticks (ticks folded .. folded + m - 1), FOLD_TICKS at a
+        time: the temporaries stay small (a few 32 KB arrays, reused by the allocator), where
+        one pass over a full block took ~4 MB of heap that the process kept."""
+        for a in range(0, m, FOLD_TICKS):
+            self._fold_part(self.starts[a:min(m, a + FOLD_TICKS)], self.ends[a:min(m, a + FOLD_TICKS)])
+
+    def _fold_part(self, starts: np.ndarray, ends: np.ndarray) -> None:
+        m = len(starts)
         k = self.folded + np.arange(m, dtype=np.int64)
         deadlines = self.epoch + k * self.Ts_ns
         prev = starts[:-1] if self._prev_start is None else np.concatenate([[self._prev_start], starts[:-1]])
