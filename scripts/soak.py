@@ -11,10 +11,9 @@ code and data included: the same ~250 MB for any run), RssAnon (the process's pr
 and Pss (its proportional share: a library page shared by the three nodes counts a third).
 Growth is measured from the end of the run's first minute (t = 60 s on the nodes' clock;
 imports, buffers and Zenoh's pools are in place by then) to its end, in MB and in % of the
-size at one minute. The inbox's per-message delay records (`delays_ns`, `delivered_ns`, one
-int64 per message and per poll: the part the `network` branch replaces with bounded
-histograms) are estimated from each node's message counts and reported beside the growth,
-together with the growth net of them.
+size at one minute. Nothing in a node grows with the run by design (the rows stream to disk,
+the loop's timing and the channels' statistics are fixed-size summaries), so the growth is
+reported as measured, with no correction.
 """
 
 from __future__ import annotations
@@ -44,13 +43,6 @@ def memory(pid: int) -> dict | None:
     except (OSError, ValueError):
         return None
     return out if "VmRSS" in out else None
-
-
-def inbox_record_mb(stats: dict) -> float:
-    """Bytes of the inbox's per-message arrays at the end: 8 per accepted message and per
-    delivered sample, each channel (array('q') over-allocates ~1/8: included)."""
-    n = sum(c.get("accepted", 0) + c.get("delivered", {}).get("n", 0) for c in stats["channels"].values())
-    return n * 8 * 1.125 / 2**20
 
 
 def growth(samples: list[tuple[float, dict]], key: str, from_s: float) -> dict:
@@ -99,17 +91,12 @@ def main() -> int:
         st = json.loads((out / f"{n}.stats.json").read_text())
         epoch_s = st["start"]["epoch_mono_ns"] / 1e9          # the run's t = 0 on this host's clock
         s = [(t - epoch_s, m) for t, m in samples.get(n, [])]
-        inbox = inbox_record_mb(st)
         g = {k: growth(s, k, 60.0) for k in ("VmRSS", "RssAnon", "Pss")}
-        inbox_growth = inbox * max(0.0, 1 - 60.0 / dur)        # the part accumulated after the first minute
-        net = g["VmRSS"]["mb"] - inbox_growth if g["VmRSS"]["mb"] is not None else None
         chans = st["channels"]
         report["nodes"][n] = {
             "exit": describe_exit(codes.get(n)),
             "ticks": st["ticks"], "ticks_planned": st["ticks_planned"],
-            "memory_mb": g, "inbox_records_mb_end": inbox, "inbox_records_growth_mb": inbox_growth,
-            "rss_growth_net_of_inbox_mb": net,
-            "rss_growth_net_of_inbox_pct": 100 * net / g["VmRSS"]["at_1min"] if net is not None else None,
+            "memory_mb": g,
             "deadline_misses": st["timing"]["deadline_misses"],
             "lateness_p99_ms": st["timing"]["lateness_s"].get("p99", 0) * 1e3,
             "lateness_max_ms": st["timing"]["lateness_s"].get("max", 0) * 1e3,
@@ -129,16 +116,15 @@ def main() -> int:
     for n, r in report["nodes"].items():
         v, p, pss = r["memory_mb"]["VmRSS"], r["memory_mb"]["RssAnon"], r["memory_mb"]["Pss"]
         print(f"{CLI_OF[n]:>7}: {r['exit']}; VmRSS {f(v['at_1min'], '.0f')} -> {f(v['end'], '.0f')} MB "
-              f"(peak {f(v['peak'], '.0f')}), growth after 1 min {f(v['mb'])} MB ({f(v['pct'], '+.2f')} %), "
-              f"of which inbox records {r['inbox_records_growth_mb']:.1f} MB, net {f(r['rss_growth_net_of_inbox_mb'])} MB "
-              f"({f(r['rss_growth_net_of_inbox_pct'], '+.2f')} %); private {f(p['end'], '.0f')} MB "
+              f"(peak {f(v['peak'], '.0f')}), growth after 1 min {f(v['mb'])} MB ({f(v['pct'], '+.2f')} %); private {f(p['end'], '.0f')} MB "
               f"({f(p['pct'], '+.2f')} %), PSS {f(pss['end'], '.0f')} MB; misses {r['deadline_misses']} of {r['ticks']}; "
               f"lost in transport {r['lost_in_transport']}; safe episodes {r['safe_episodes']}")
         ok = [f"{k} {'<' if (m['peak'] or 1e9) < TARGET_MB else '>='} {TARGET_MB:.0f} MB"
               for k, m in (("VmRSS", v), ("private", p), ("PSS", pss))]
-        print(f"{'':>9}target: {', '.join(ok)}; net growth "
-              f"{'<' if abs(r['rss_growth_net_of_inbox_pct'] or 1e9) < 100 * TARGET_GROWTH else '>='} "
-              f"{100 * TARGET_GROWTH:.0f} %")
+        grew = {k: m["pct"] for k, m in (("VmRSS", v), ("private", p))}
+        print(f"{'':>9}target: {', '.join(ok)}; growth "
+              + ", ".join(f"{k} {'<' if abs(x if x is not None else 1e9) < 100 * TARGET_GROWTH else '>='} "
+                          f"{100 * TARGET_GROWTH:.0f} %" for k, x in grew.items()))
     return 0 if all(c == 0 for c in codes.values()) else 1
 
 
