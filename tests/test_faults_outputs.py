@@ -18,7 +18,7 @@ from dualtele.io.timeseries import read_timeseries
 from dualtele.runtime.launcher import CLI_OF, cli_command
 from fs_helpers import tiny_tmpfs
 from mp_helpers import SMOKE, nodes, transport_overrides
-from test_faults_processes import Launch, children, gone, stats, wait_rows
+from test_faults_processes import Launch, gone, stats
 
 pytestmark = pytest.mark.multiprocess
 DETECT_S = 0.3          # as for a killed peer (test_faults_processes.py); ~16 ms measured
@@ -88,9 +88,7 @@ def test_nodes_stop_cleanly_when_the_launcher_is_killed(tmp_path):
     out = tmp_path / "run"
     la = Launch(out, transport_overrides("klaunch") + RUN)
     try:
-        wait_rows(out, 100, 60, [la.p])
-        pids = la.node_pids()
-        assert len(pids) == 3, pids
+        pids = la.running(100)
         t_kill = time.monotonic_ns()
         os.kill(la.p.pid, signal.SIGKILL)
         la.p.stdout.close()                     # the launcher's pipes are gone with it

@@ -102,6 +102,14 @@ class Launch:
                                   stderr=subprocess.STDOUT, text=True, start_new_session=True,
                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})
         self.nodes: dict[int, str] = {}
+        self.out = out
+
+    def running(self, rows: int) -> dict[str, int]:
+        """Wait until every node has recorded `rows` rows; the three nodes' pids."""
+        wait_rows(self.out, rows, 60, [self.p])
+        pids = self.node_pids()
+        assert len(pids) == 3, pids
+        return pids
 
     def node_pids(self) -> dict[str, int]:
         self.nodes.update(children(self.p.pid))
@@ -171,9 +179,7 @@ def test_sigterm_to_launcher_stops_all_within_1s(tmp_path):
     out = tmp_path / "run"
     la = Launch(out, transport_overrides("lterm") + RUN)
     try:
-        wait_rows(out, 150, 60, [la.p])
-        pids = la.node_pids()
-        assert len(pids) == 3, pids
+        pids = la.running(150)
         os.kill(la.p.pid, signal.SIGTERM)
         took = gone(list(pids.values()), 10)
         text = la.finish(timeout=30)
