@@ -206,6 +206,13 @@ def _print_lockstep(b: dict) -> None:
                      f"files {sum(r['file_bytes'].values()) / 1e6:.2f} MB "
                      f"({r['bytes_per_second_of_run'] / 1e3:.0f} kB/s of run)")
         print(line)
+    off = b["variants"].get("off")
+    if off:
+        for v, r in b["variants"].items():
+            if v != "off":
+                frac = r["wall_overhead_per_tick_us"] / off["wall_per_tick_us"]
+                print(f"  target: {v} costs the whole run {100 * frac:.0f}% of the off tick "
+                      f"(target <= 10% of the tick): {'met' if frac <= 0.10 else 'NOT met'}")
 
 
 def _print_realtime(b: dict) -> None:
