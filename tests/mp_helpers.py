@@ -57,6 +57,25 @@ def nodes(out: Path, overrides, config: Path = SMOKE, wrap=None, echo=None):
             raise RuntimeError("processes survived SIGKILL")
 
 
+def undisturbed_run(tmp_path: Path, tag: str, overrides, config: Path) -> Path:
+    """Run the three nodes to their end and return the run folder, once more if the first run
+    had a safe episode. A host stall longer than safety.stale_gap (0.2 s) sends the nodes safe
+    for a moment: a real and correct reaction, but then the run differs from the lock-step run
+    by design and says nothing about agreement. A second disturbed run fails the test."""
+    for attempt in (1, 2):
+        out = tmp_path / f"run{attempt}"
+        with nodes(out, transport_overrides(f"{tag}{attempt}") + list(overrides), config=config) as la:
+            la.start_all()
+            codes = la.wait(timeout=80)
+            log = "\n".join(la.log)
+        assert codes == {"slave": 0, "m1": 0, "m2": 0}, log
+        episodes = {n: s["safety"]["episodes"] for n, s in read_stats(out).items()}
+        if not any(episodes.values()):
+            return out
+        print(f"attempt {attempt}: safe episodes {episodes} (host stalls); repeating")
+    raise AssertionError(f"safe episodes in both attempts: {episodes}")
+
+
 def run_cli(args, timeout: float, env=None) -> subprocess.CompletedProcess:
     """`dualtele ARGS` in its own process group; the whole group is killed on timeout."""
     p = subprocess.Popen([*cli_command(sys.executable), *map(str, args)], stdout=subprocess.PIPE,

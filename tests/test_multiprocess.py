@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from dualtele.io.timeseries import read_timeseries
-from mp_helpers import SMOKE, netns_unavailable, nodes, read_stats, run_cli, three_namespaces, transport_overrides
+from mp_helpers import (SMOKE, netns_unavailable, nodes, read_stats, run_cli, three_namespaces, transport_overrides,
+                        undisturbed_run)
 
 pytestmark = pytest.mark.multiprocess
 
@@ -259,21 +260,7 @@ def test_agrees_with_lockstep_exp1(tmp_path):
     cfg_path = ROOT / "configs" / "paper" / "exp1.yaml"
     over = ["timing.duration=8", "output.figures=false"]
     ls = run(load_config(cfg_path, over))
-    # A host stall longer than safety.stale_gap (0.2 s) sends the nodes safe for a moment: a
-    # real and correct reaction, but then the runs differ by design. Such a run says nothing
-    # about agreement; it is repeated once (a second disturbed run fails the test).
-    for attempt in (1, 2):
-        out = tmp_path / f"run{attempt}"
-        with nodes(out, transport_overrides(f"agree{attempt}") + over, config=cfg_path) as la:
-            la.start_all()
-            codes = la.wait(timeout=80)
-            log = "\n".join(la.log)
-        assert codes == {"slave": 0, "m1": 0, "m2": 0}, log
-        episodes = {n: read_stats(out)[n]["safety"]["episodes"] for n in ("m1", "m2", "slave")}
-        if not any(episodes.values()):
-            break
-        print(f"attempt {attempt}: safe episodes {episodes} (host stalls); repeating")
-    assert not any(episodes.values()), f"safe episodes in both attempts: {episodes}"
+    out = undisturbed_run(tmp_path, "agree", over, cfg_path)
     rt = read_timeseries(out / "slave.csv")
     assert len(rt["t"]) == len(ls.data["slave"]["t"])
     for name in ("x", "F_e"):

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from dualtele.io.timeseries import read_timeseries, vec
-from mp_helpers import ROOT, nodes, read_stats, transport_overrides
+from mp_helpers import ROOT, nodes, read_stats, transport_overrides, undisturbed_run
 
 pytestmark = pytest.mark.multiprocess
 
@@ -29,21 +29,7 @@ def test_jitter_and_loss_agree_with_lockstep(tmp_path):
     from dualtele.runtime.report import nrmse_between
     over = ["timing.duration=8", "output.figures=false"]
     ls = run(load_config(WIFI, over))
-    # a host stall beyond safety.stale_gap sends the nodes safe: then the runs differ by design;
-    # such a run says nothing about agreement and is repeated once (as in test_multiprocess.py)
-    for attempt in (1, 2):
-        out = tmp_path / f"run{attempt}"
-        with nodes(out, transport_overrides(f"netagree{attempt}") + over, config=WIFI) as la:
-            la.start_all()
-            codes = la.wait(timeout=80)
-            log = "\n".join(la.log)
-        assert codes == {"slave": 0, "m1": 0, "m2": 0}, log
-        st = read_stats(out)
-        episodes = {n: st[n]["safety"]["episodes"] for n in st}
-        if not any(episodes.values()):
-            break
-        print(f"attempt {attempt}: safe episodes {episodes} (host stalls); repeating")
-    assert not any(episodes.values()), f"safe episodes in both attempts: {episodes}"
+    out = undisturbed_run(tmp_path, "netagree", over, WIFI)
     rt = read_timeseries(out / "slave.csv")
     for name in ("x", "F_e"):
         e = nrmse_between(vec(rt, name), vec(ls.data["slave"], name))

@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -59,6 +60,20 @@ def finish(p: subprocess.Popen, timeout: float = 30) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
+@contextmanager
+def attackers_running(specs):
+    """The attacker processes for `specs`; whatever is still running when the block ends
+    (also on failure) is killed and reaped."""
+    procs = [attacker(sp) for sp in specs]
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.communicate()
+
+
 def outputs_text(out: Path) -> str:
     return "".join(p.read_text(errors="replace") for p in out.glob("*.json"))
 
@@ -68,18 +83,12 @@ def launched_run(tmp_path, tag: str, extra=(), attackers=(), wait_s: float = 60)
     their log and what each attacker saw."""
     out = tmp_path / "run"
     ov = transport_overrides(tag) + RUN + list(extra)
-    procs = [attacker(spec_for(ov, **a(ov))) for a in attackers]
-    try:
+    with attackers_running([spec_for(ov, **a(ov)) for a in attackers]) as procs:
         with nodes(out, ov) as la:
             la.start_all()
             codes = la.wait(timeout=wait_s)
             log = "\n".join(la.log)
         seen = [finish(p) for p in procs]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.communicate()
     return codes, log, seen
 
 
@@ -172,9 +181,9 @@ def test_a_fake_master_never_starts_the_run(tmp_path):
     out = tmp_path / "run"
     ov = transport_overrides("att-fake", **{"transport.start_timeout": 5.0}) + RUN
     ep = endpoints(ov)
-    ps = [attacker(spec_for(ov, listen=[ep[1]], duration=12.0, fake_peer="m2", run_attacks=False)),
-          attacker(spec_for(ov, connect=[ep[0], ep[2]], duration=12.0, fake_peer="m2", run_attacks=False))]
-    try:
+    specs = [spec_for(ov, listen=[ep[1]], duration=12.0, fake_peer="m2", run_attacks=False),
+             spec_for(ov, connect=[ep[0], ep[2]], duration=12.0, fake_peer="m2", run_attacks=False)]
+    with attackers_running(specs) as ps:
         time.sleep(1.5)                      # the port is taken before the nodes start
         with nodes(out, ov) as la:
             la.start("slave")
@@ -182,11 +191,6 @@ def test_a_fake_master_never_starts_the_run(tmp_path):
             codes = la.wait(timeout=40)
             log = "\n".join(la.log)
         seen = [finish(p) for p in ps]
-    finally:
-        for p in ps:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.communicate()
     assert all(s["peers_max"] == 0 for s in seen), seen
     assert codes == {"slave": 3, "m1": 3}, log
     assert "m2 never appeared" in log, log
