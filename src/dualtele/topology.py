@@ -12,6 +12,12 @@ then, per peer, a received block `rx_<peer>_seq` plus a copy of that peer's sent
 (`rx_<peer>_<signal>`), which the inbox overwrites with each newer message it accepts. The
 recorded row is that vector. Adding a field to a message is one `Signal(..., sent=True)` line
 below plus the kernel line that computes it.
+
+Each control scheme (`scheme:` in the config, docs/schemes.md) has a declaration of its own:
+the paper's is the layout and wire format the project has always had; the baselines keep
+the paper's measured and objective signals under the same names and add what their channels
+carry (wave variables, energies), so that one layout never serves two schemes and the
+paper's stays exactly as it was. Every function here takes the scheme, "paper" by default.
 """
 
 from __future__ import annotations
@@ -75,41 +81,101 @@ XD = Signal("xd", 2, "m/s", "true tip velocity (simulation; else measured)")
 SAFE = Signal("safe", 1, "-", "1 in safe mode (docs/faults.md)")
 ENGAGE = Signal("engage", 1, "-", "the law's weight g in [0, 1] (ramps in and out)")
 
+F_H_USED = Signal("F_h_used", 2, "N", "the hand force the controller used (`force_source`)", True, "force")
+F_H = Signal("F_h", 2, "N", "true hand force on the stylus (simulation; else the sensor's)")
+F_H_SENSOR = Signal("F_h_sensor", 2, "N", "hand-force sensor reading (with noise)")
+X_DES = Signal("x_des", 2, "m", "the master's desired position x_mid as it saw it (eqs. 5, 6)")
+SAT_M = Signal("saturated", 1, "-", "1 where the command was limited by `force_limit`")
+F_E_USED = Signal("F_e_used", 2, "N", "the environment force the controller used (`force_source`)", True, "force")
+F_E = Signal("F_e", 2, "N", "true environment force (simulation; else the sensor's)")
+F_E_SENSOR = Signal("F_e_sensor", 2, "N", "force sensor reading (with noise)")
+X_SD = Signal("x_sd", 2, "m", "desired slave position (eq. 4) as the slave saw it")
+E = Signal("e", 2, "m", "tracking error (eq. 16)")
+ED = Signal("ed", 2, "m/s", "tracking error rate (eq. 17)")
+F_ED = Signal("F_ed", 2, "N", "desired environment force (eq. 9) as the slave saw it")
+TAU = Signal("tau", 2, "N m", "joint torques commanded", labels=JOINTS)
+SAT_S = Signal("saturated", 1, "-", "1 where the command was limited by `torque_limit`")
+
 _MASTER = (
     T, X_MEAS, XD_MEAS,
     Signal("acc", 2, "m/s^2", "measured acceleration: low-passed finite difference of xd_meas", True, "acceleration"),
     Signal("a_model", 2, "m/s^2", "model acceleration a_m of eqs. 12-13", True, "acceleration"),
-    Signal("F_h_used", 2, "N", "the hand force the controller used (`force_source`)", True, "force"),
-    X, XD,
-    Signal("F_h", 2, "N", "true hand force on the stylus (simulation; else the sensor's)"),
-    Signal("F_h_sensor", 2, "N", "hand-force sensor reading (with noise)"),
+    F_H_USED, X, XD, F_H, F_H_SENSOR,
     Signal("F_h_hat", 2, "N", "Kalman observer estimate of the hand force (eqs. 36-49)"),
     Signal("r", 2, "N", "reflected force r_i = the desired hand force F_hid (eqs. 7, 8, 10, 11)"),
-    Signal("x_des", 2, "m", "the master's desired position x_mid as it saw it (eqs. 5, 6)"),
+    X_DES,
     Signal("F_cmd", 2, "N", "Cartesian force command sent to the device (eqs. 12, 13)"),
-    Signal("saturated", 1, "-", "1 where the command was limited by `force_limit`"),
-    SAFE, ENGAGE,
+    SAT_M, SAFE, ENGAGE,
 )
 
 _SLAVE = (
-    T, X_MEAS, XD_MEAS,
-    Signal("F_e_used", 2, "N", "the environment force the controller used (`force_source`)", True, "force"),
-    X, XD,
-    Signal("F_e", 2, "N", "true environment force (simulation; else the sensor's)"),
-    Signal("F_e_sensor", 2, "N", "force sensor reading (with noise)"),
+    T, X_MEAS, XD_MEAS, F_E_USED, X, XD, F_E, F_E_SENSOR,
     Signal("F_e_hat", 2, "N", "Kalman observer estimate of the environment force"),
-    Signal("x_sd", 2, "m", "desired slave position (eq. 4) as the slave saw it"),
-    Signal("e", 2, "m", "tracking error (eq. 16)"),
-    Signal("ed", 2, "m/s", "tracking error rate (eq. 17)"),
+    X_SD, E, ED,
     Signal("S", 2, "m/s", "sliding variable (eq. 19)"),
     Signal("a_s", 2, "m/s^2", "commanded tip acceleration (eqs. 20, 21)"),
-    Signal("F_ed", 2, "N", "desired environment force (eq. 9) as the slave saw it"),
-    Signal("tau", 2, "N m", "joint torques commanded", labels=JOINTS),
-    Signal("saturated", 1, "-", "1 where the command was limited by `torque_limit`"),
-    SAFE, ENGAGE,
+    F_ED, TAU, SAT_S, SAFE, ENGAGE,
 )
 
-SIGNALS = {"master": _MASTER, "slave": _SLAVE}
+# The baseline schemes (docs/schemes.md): the paper's objectives (x_sd, x_des, r, F_ed) are
+# recorded as each node saw them, so that every scheme is measured the same way; the
+# scheme's own signals sit between the objectives and the command. Waves and energies carry
+# no magnitude limit of their own (finite only): a wave's bound depends on its impedance, and
+# the force and velocity it encodes are bounded where they are measured.
+_DEVICE_HAT = Signal("F_h_hat", 2, "N", "Kalman observer estimate of the hand force (device model m_dev, "
+                     "input F_cmd)")
+_R_DES = Signal("r", 2, "N", "desired hand force F_hid (eqs. 7, 8): the eqs. 10-11 sum of received forces")
+_F_CMD = Signal("F_cmd", 2, "N", "Cartesian force command sent to the device")
+_ROBOT_HAT = Signal("F_e_hat", 2, "N", "Kalman observer estimate of the environment force (nominal mass, "
+                    "input F_s)")
+_X_REF = Signal("x_ref", 2, "m", "the position the slave's PD tracks")
+_F_S = Signal("F_s", 2, "N", "the slave's PD force command (tau = J^T F_s + h)")
+
+
+def _baseline(master_extra: tuple, slave_extra: tuple) -> dict:
+    return {
+        "master": (T, X_MEAS, XD_MEAS, F_H_USED, X, XD, F_H, F_H_SENSOR, _DEVICE_HAT, _R_DES, X_DES,
+                   *master_extra, _F_CMD, SAT_M, SAFE, ENGAGE),
+        "slave": (T, X_MEAS, XD_MEAS, F_E_USED, X, XD, F_E, F_E_SENSOR, _ROBOT_HAT, X_SD, _X_REF, E, ED, F_ED,
+                  _F_S, *slave_extra, TAU, SAT_S, SAFE, ENGAGE),
+    }
+
+
+def _per_channel(name: str, width: int, unit: str, doc: str, ends: tuple, sent: bool = False) -> tuple:
+    """One signal per channel end: `<name>_<end>` (a master's ends: s, o; the slave's: m1, m2)."""
+    return tuple(Signal(f"{name}_{e}", width, unit, doc.format(end=w), sent) for e, w in ends)
+
+
+_M_ENDS = (("s", "the slave"), ("o", "the other master"))
+_S_ENDS = (("m1", "master 1"), ("m2", "master 2"))
+_WAVE = "sqrt(W)"
+_TDPA = {
+    "master": (*_per_channel("E_in", 1, "J", "energy in at this end of the channel to {end} (TDPA, sent)", _M_ENDS, True),
+               *_per_channel("E_out", 1, "J", "energy out at this end of the channel to {end} (TDPA)", _M_ENDS),
+               *_per_channel("E_pc", 1, "J", "energy the passivity controller dissipated on the channel to {end}",
+                             _M_ENDS),
+               Signal("F_pc", 2, "N", "force the passivity controllers added (opposing the hand)")),
+    "slave": (*_per_channel("E_in", 1, "J", "energy in at this end of the channel to {end} (TDPA, sent)", _S_ENDS, True),
+              *_per_channel("E_out", 1, "J", "energy out at this end of the channel to {end} (TDPA)", _S_ENDS),
+              *_per_channel("E_pc", 1, "J", "energy the passivity controller dissipated on the channel to {end}",
+                            _S_ENDS),
+              Signal("v_pc", 2, "m/s", "velocity the passivity controllers took off the reference")),
+}
+_WAVES = {
+    "master": (*_per_channel("wave", 2, _WAVE, "wave variable sent to {end}", _M_ENDS, True),
+               *_per_channel("F_w", 2, "N", "force of the wave channel to {end} (opposing the hand)", _M_ENDS),
+               *_per_channel("E", 1, "J", "energy in at this end of the wave channel to {end}", _M_ENDS)),
+    "slave": (*_per_channel("wave", 2, _WAVE, "wave variable sent to {end}", _S_ENDS, True),
+              *_per_channel("E", 1, "J", "energy in at this end of the wave channel to {end}", _S_ENDS)),
+}
+
+SCHEMES = ("paper", "direct", "wave", "tdpa")
+SIGNALS = {
+    "paper": {"master": _MASTER, "slave": _SLAVE},
+    "direct": _baseline((), ()),
+    "wave": _baseline(_WAVES["master"], _WAVES["slave"]),
+    "tdpa": _baseline(_TDPA["master"], _TDPA["slave"]),
+}
 
 
 @dataclass(frozen=True)
@@ -146,17 +212,19 @@ class Layout:
         return dict(zip(self.names, self.units))
 
 
-def own_signals(node: str) -> tuple[Signal, ...]:
-    return SIGNALS[ROLE[node]]
+def own_signals(node: str, scheme: str = "paper") -> tuple[Signal, ...]:
+    if scheme not in SIGNALS:
+        raise ValueError(f"unknown scheme {scheme!r} (one of {', '.join(SCHEMES)})")
+    return SIGNALS[scheme][ROLE[node]]
 
 
-def sent_signals(node: str) -> tuple[Signal, ...]:
-    return tuple(s for s in own_signals(node) if s.sent)
+def sent_signals(node: str, scheme: str = "paper") -> tuple[Signal, ...]:
+    return tuple(s for s in own_signals(node, scheme) if s.sent)
 
 
 @cache
-def layout(node: str) -> Layout:
-    """The signal vector of `node` (cached: the same object for every caller)."""
+def layout(node: str, scheme: str = "paper") -> Layout:
+    """The signal vector of `node` under `scheme` (cached: the same object for every caller)."""
     if node not in ROLE:
         raise ValueError(f"unknown node {node!r} (one of {', '.join(NODES)})")
     names: list[str] = []
@@ -174,7 +242,7 @@ def layout(node: str) -> Layout:
         index[prefix + sig.name] = where
         return where
 
-    own = own_signals(node)
+    own = own_signals(node, scheme)
     sigs = [own[0]] + [s for s in own if s.sent] + [s for s in own[1:] if not s.sent]
     sent_start = None
     for s in sigs:
@@ -188,7 +256,7 @@ def layout(node: str) -> Layout:
         pre = f"rx_{p}_"
         seq = add(Signal("seq", 1, "-", ""), pre, f"sequence number of the newest message accepted from {p} (0: none yet)")
         first = len(names)
-        got = {s.name: add(s, pre, f"received from {p}: {s.doc}") for s in sent_signals(p)}
+        got = {s.name: add(s, pre, f"received from {p}: {s.doc}") for s in sent_signals(p, scheme)}
         rx[p] = Received(p, seq, slice(first, len(names)), got)
     return Layout(node, tuple(names), tuple(units), tuple(docs), index, sent, limits, rx)
 
@@ -204,26 +272,26 @@ def entity_path(node: str, name: str, axis: str = "") -> str:
     return f"{node}/{name}/{axis}" if axis else f"{node}/{name}"
 
 
-def payload_size(node: str) -> int:
+def payload_size(node: str, scheme: str = "paper") -> int:
     """Float64 values in a message of `node`."""
-    return sum(s.width for s in sent_signals(node))
+    return sum(s.width for s in sent_signals(node, scheme))
 
 
-def outputs_markdown() -> str:
-    """The column tables of docs/outputs.md, generated from the declaration."""
+def outputs_markdown(scheme: str = "paper") -> str:
+    """The column tables of docs/outputs.md (one scheme's), generated from the declaration."""
     out = []
     for role, nodes in (("master", "`m1.csv`, `m2.csv`"), ("slave", "`slave.csv`")):
         node = "m1" if role == "master" else "slave"
         out.append(f"#### {role.capitalize()} ({nodes})\n")
         out.append("| column | unit | meaning |\n|---|---|---|")
-        for s in own_signals(node):
+        for s in own_signals(node, scheme):
             cols = ", ".join(f"`{c}`" for c in s.columns())
             out.append(f"| {cols} | {s.unit} | {s.doc}{' (sent)' if s.sent else ''} |")
         for p in peers(node):
             shown = p if role == "slave" or p == "slave" else "m2 (m1.csv) / m1 (m2.csv)"
             pre = "rx_<other>_" if shown.startswith("m2 (") else f"rx_{p}_"
             out.append(f"| `{pre}seq` | - | sequence number of the newest message accepted from {shown} (0: none yet) |")
-            for s in sent_signals(p):
+            for s in sent_signals(p, scheme):
                 out.append(f"| `{pre}{s.name}` | {s.unit} | received from {shown}: {s.doc} |")
         out.append("")
     return "\n".join(out)

@@ -5,8 +5,9 @@ A config is loaded once at start (`load_config`), optionally overridden with dot
 ``json_schema_extra={"unit": ...}``; `docs/config.md` is generated from the schema
 (`dualtele schema --markdown`). The modules: `base` (fields with units, the strict model),
 `profiles` (operator intents), `blocks` (simulation and controllers), `runtime` (transport,
-Rerun, safety), `workspace` (whole-config checks), `experiment` (the root, its plain form and
-hash), `load` (YAML, overrides, validation), `markdown` (the field reference).
+Rerun, safety), `schemes` (the control scheme, the baselines' parameters), `workspace`
+(whole-config checks), `experiment` (the root, its plain form and hash), `load` (YAML,
+overrides, validation), `markdown` (the field reference).
 """
 
 from dualtele.config.base import ConfigError, Q, Strict, Vec2
@@ -20,6 +21,7 @@ from dualtele.config.markdown import schema_markdown
 from dualtele.config.profiles import AxisProfiles, Constant, CsvSamples, Profile, Sine, Step, Waypoints
 from dualtele.config.runtime import (ENDPOINT_PROTOCOLS, NodeEndpoints, RerunCfg, Safety, Transport,
                                      endpoint_problem)
+from dualtele.config.schemes import SCHEMES, Schemes, SlavePD, TdpaCfg, WaveCfg
 from dualtele.config.workspace import FieldProblem, check_workspace, profile_samples
 
 __all__ = [
@@ -28,5 +30,5 @@ __all__ = [
     "Slave", "Timing", "Experiment", "base_dir_of", "config_hash", "dump_yaml", "to_plain", "build_config",
     "load_config", "parse_override", "read_yaml", "set_dotted", "yaml_load", "schema_markdown", "AxisProfiles",
     "Constant", "CsvSamples", "Profile", "Sine", "Step", "Waypoints", "ENDPOINT_PROTOCOLS", "NodeEndpoints",
-    "RerunCfg", "Safety", "Transport", "endpoint_problem", "FieldProblem", "check_workspace", "profile_samples",
+    "RerunCfg", "Safety", "Transport", "endpoint_problem", "SCHEMES", "Schemes", "SlavePD", "TdpaCfg", "WaveCfg", "FieldProblem", "check_workspace", "profile_samples",
 ]

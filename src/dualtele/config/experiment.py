@@ -12,6 +12,7 @@ from pydantic import Field, PrivateAttr, ValidationInfo, model_validator
 from dualtele.config.base import Q, Strict
 from dualtele.config.blocks import Delays, Environment, Limits, Master, Output, Slave, Timing
 from dualtele.config.runtime import RerunCfg, Safety, Transport
+from dualtele.config.schemes import SchemeName, Schemes, scheme_field
 from dualtele.config.workspace import check_workspace
 
 class Experiment(Strict):
@@ -19,6 +20,8 @@ class Experiment(Strict):
     description: str = Q("", "-", "free text")
     timing: Timing = Field(default_factory=Timing)
     alpha: float = Q(0.5, "-", "dominance factor: authority of operator 1", ge=0, le=1)
+    scheme: SchemeName = scheme_field()
+    schemes: Schemes = Field(default_factory=Schemes)
     delays: Delays = Field(default_factory=Delays)
     m1: Master = Field(default_factory=Master)
     m2: Master = Field(default_factory=Master)

@@ -28,9 +28,9 @@ class Columns:
     slices: dict
 
     @classmethod
-    def of(cls, node: str) -> "Columns":
+    def of(cls, node: str, scheme: str = "paper") -> "Columns":
         from dualtele.topology import layout
-        lay = layout(node)
+        lay = layout(node, scheme)
         return cls(lay.names, lay.units, lay.index)
 
     def __len__(self) -> int:

@@ -4,9 +4,12 @@ Layout, little endian: header `<4sBBBBQq` = magic b"DTEL", version, kind, sender
 (0), sequence number (u64), send time in ns (i64); then the payload: the sender's sent
 signals (topology.py), float64, in the order of its signal vector — a byte copy of that
 slice of the vector. Kinds and sizes follow from the declaration: kind 1 a master's state,
-kind 2 the slave's. `decode` checks size, magic, version, the reserved byte, kind, sender
-and the values (finite, and within the receiver's limits when it passes them) and raises
-`DecodeError` with a reason code (used for per-reason drop counters).
+kind 2 the slave's, under the paper's scheme; a baseline scheme's messages (docs/schemes.md)
+have kinds of their own, 1 + 2 i (masters) and 2 + 2 i (slave) for the i-th scheme of
+`topology.SCHEMES`, so that a node never reads another scheme's payload as its own (reason
+"kind", naming both schemes). `decode` checks size, magic, version, the reserved byte, kind,
+sender and the values (finite, and within the receiver's limits when it passes them) and
+raises `DecodeError` with a reason code (used for per-reason drop counters).
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dualtele.messages.validate import first_beyond
-from dualtele.topology import LIMIT_KINDS, NODES, ROLE, layout, payload_size
+from dualtele.topology import LIMIT_KINDS, NODES, ROLE, SCHEMES, layout, payload_size
 
 MAGIC = b"DTEL"
 VERSION = 2
@@ -26,8 +29,17 @@ HEADER = struct.Struct("<4sBBBBQq")
 KINDS = {"master": 1, "slave": 2}
 SENDER_IDS = {n: i + 1 for i, n in enumerate(NODES)}
 SENDER_NAMES = {v: k for k, v in SENDER_IDS.items()}
-SIZES = {n: HEADER.size + 8 * payload_size(n) for n in NODES}
-_KIND_OF_SENDER = {SENDER_IDS[n]: KINDS[ROLE[n]] for n in NODES}
+
+
+def kind_of(node: str, scheme: str = "paper") -> int:
+    """The header's kind byte of `node`'s messages under `scheme` (paper: 1 master, 2 slave)."""
+    return KINDS[ROLE[node]] + 2 * SCHEMES.index(scheme)
+
+
+SCHEME_SIZES = {(n, sc): HEADER.size + 8 * payload_size(n, sc) for n in NODES for sc in SCHEMES}
+SIZES = {n: SCHEME_SIZES[(n, "paper")] for n in NODES}       # the paper scheme's, per sender
+_SCHEME_OF_KIND = {kind_of(n, sc): sc for n in NODES for sc in SCHEMES}
+_ROLE_KIND = {SENDER_IDS[n]: KINDS[ROLE[n]] for n in NODES}
 _LE = sys.byteorder == "little"
 ABSURD = tuple(f"absurd_{k}" for k in LIMIT_KINDS)
 
@@ -43,14 +55,15 @@ class Decoded(NamedTuple):
     seq: int
     t_send_ns: int
     values: np.ndarray       # read-only view of the payload, the sender's sent signals
+    scheme: str = "paper"
 
     def field(self, name: str) -> np.ndarray:
         """One sent signal by name (e.g. "x_meas")."""
-        return self.values[_payload_slices(self.sender)[name]]
+        return self.values[_payload_slices(self.sender, self.scheme)[name]]
 
 
-def _payload_slices(node: str) -> dict:
-    lay = layout(node)
+def _payload_slices(node: str, scheme: str) -> dict:
+    lay = layout(node, scheme)
     s0 = lay.sent.start
     out = {}
     for name, where in lay.index.items():
@@ -64,29 +77,32 @@ def _payload_slices(node: str) -> dict:
 class Encoder:
     """A node's messages: `enc(seq, t_ns, payload)` -> bytes, payload the sent slice of its vector."""
 
-    def __init__(self, node: str):
+    def __init__(self, node: str, scheme: str = "paper"):
         self.node = node
-        self.kind = KINDS[ROLE[node]]
+        self.kind = kind_of(node, scheme)
         self.sid = SENDER_IDS[node]
-        self.n = payload_size(node)
+        self.n = payload_size(node, scheme)
 
     def __call__(self, seq: int, t_ns: int, payload: np.ndarray) -> bytes:
         body = payload.tobytes() if _LE else payload.astype("<f8").tobytes()
         return HEADER.pack(MAGIC, VERSION, self.kind, self.sid, 0, seq, t_ns) + body
 
 
-def encode(sender: str, seq: int, t_ns: int, values) -> bytes:
+def encode(sender: str, seq: int, t_ns: int, values, scheme: str = "paper") -> bytes:
     """One message of `sender` with the given payload values (tests, tools)."""
     v = np.ascontiguousarray(values, dtype=np.float64)
-    if v.shape != (payload_size(sender),):
-        raise ValueError(f"{sender} sends {payload_size(sender)} values, got shape {v.shape}")
-    return Encoder(sender)(seq, t_ns, v)
+    n = payload_size(sender, scheme)
+    if v.shape != (n,):
+        raise ValueError(f"{sender} sends {n} values, got shape {v.shape}")
+    return Encoder(sender, scheme)(seq, t_ns, v)
 
 
-def decode(buf: bytes | bytearray | memoryview, limits: dict | None = None, expect: str | None = None) -> Decoded:
+def decode(buf: bytes | bytearray | memoryview, limits: dict | None = None, expect: str | None = None,
+           scheme: str = "paper") -> Decoded:
     """Check and decode one message. `limits`: per sender, the magnitude limit of each payload
-    value (messages/validate.py); without it only finiteness is checked. `expect`: the only
-    sender accepted (reason "sender" otherwise)."""
+    value (messages/validate.py, for the same scheme); without it only finiteness is checked.
+    `expect`: the only sender accepted (reason "sender" otherwise). `scheme`: the receiver's
+    (a message of another scheme: reason "kind")."""
     if not isinstance(buf, bytes):
         buf = bytes(buf)
     if len(buf) < HEADER.size:
@@ -98,15 +114,18 @@ def decode(buf: bytes | bytearray | memoryview, limits: dict | None = None, expe
         raise DecodeError("version", f"got {ver}, speak {VERSION}")
     if reserved != 0:                        # version 2 writes 0: anything else is not ours
         raise DecodeError("reserved", str(reserved))
-    if kind not in KINDS.values():
+    if kind not in _SCHEME_OF_KIND:
         raise DecodeError("kind", str(kind))
-    if sid not in SENDER_NAMES or _KIND_OF_SENDER[sid] != kind:
+    if sid not in SENDER_NAMES or (kind - 1) % 2 + 1 != _ROLE_KIND[sid]:
         raise DecodeError("sender", f"id {sid} with kind {kind}")
     sender = SENDER_NAMES[sid]
     if expect is not None and sender != expect:
         raise DecodeError("sender", f"{sender} on {expect}'s stream")
-    if len(buf) != SIZES[sender]:
-        raise DecodeError("size", f"{len(buf)} bytes, {sender}'s messages are {SIZES[sender]}")
+    if _SCHEME_OF_KIND[kind] != scheme:
+        raise DecodeError("kind", f"{kind}: {sender} runs the {_SCHEME_OF_KIND[kind]} scheme, this node {scheme}")
+    size = SCHEME_SIZES[(sender, scheme)]
+    if len(buf) != size:
+        raise DecodeError("size", f"{len(buf)} bytes, {sender}'s messages are {size}")
     v = np.frombuffer(buf, dtype="<f8", offset=HEADER.size)
     if limits is None:
         if not np.isfinite(v).all():
@@ -116,5 +135,5 @@ def decode(buf: bytes | bytearray | memoryview, limits: dict | None = None, expe
         if i >= 0:
             if not np.isfinite(v).all():
                 raise DecodeError("nonfinite", "NaN or infinite field")
-            raise DecodeError(f"absurd_{layout(sender).limits[i]}", f"value {i} = {v[i]:.3g}")
-    return Decoded(sender, seq, t_ns, v)
+            raise DecodeError(f"absurd_{layout(sender, scheme).limits[i]}", f"value {i} = {v[i]:.3g}")
+    return Decoded(sender, seq, t_ns, v, scheme)

@@ -28,20 +28,24 @@ def first_beyond(v, lim):
     return -1
 
 
-def limit_vectors(s) -> dict[str, np.ndarray]:
-    """Per sender: the limit of each payload value, from a `Safety` config block."""
+def limit_vectors(s, scheme: str = "paper") -> dict[str, np.ndarray]:
+    """Per sender: the limit of each payload value, from a `Safety` config block (a value
+    declared without a limit kind, a baseline's wave or energy, is checked for finiteness only)."""
     limit = {"position": s.max_position, "velocity": s.max_velocity,
-             "acceleration": s.max_acceleration, "force": s.max_force}
-    return {n: np.array([limit[k] for k in layout(n).limits]) for n in NODES}
+             "acceleration": s.max_acceleration, "force": s.max_force, None: np.inf}
+    return {n: np.array([limit[k] for k in layout(n, scheme).limits]) for n in NODES}
 
 
-def make_validator(s):
+def make_validator(s, scheme: str = "paper"):
     """decoded message -> reason | None (the check the codec runs given `limit_vectors`)."""
-    lims = limit_vectors(s)
+    lims = limit_vectors(s, scheme)
 
     def validate(m) -> str | None:
         i = first_beyond(m.values, lims[m.sender])
-        return None if i < 0 else f"absurd_{layout(m.sender).limits[i]}"
+        if i < 0:
+            return None
+        kind = layout(m.sender, scheme).limits[i]
+        return "nonfinite" if kind is None else f"absurd_{kind}"
     return validate
 
 

@@ -24,7 +24,7 @@ def make_inbox(cfg, node: str, blocks: dict | None = None) -> Inbox:
     """The node's inbox: the configured delay per incoming channel, the magnitude limits and
     the admission rule of `cfg.safety`; `blocks` (peer -> view of the node's vector) to write into."""
     return Inbox(node, {p: seconds_to_ns(channel_delay(cfg.delays, p, node)) for p in peers(node)},
-                 limit_vectors(cfg.safety), blocks, rule_from_config(cfg))
+                 limit_vectors(cfg.safety, cfg.scheme), blocks, rule_from_config(cfg), cfg.scheme)
 
 
 class NodeLoop:
@@ -36,14 +36,14 @@ class NodeLoop:
     def __init__(self, cfg, core, device, publish, record=None, observers=()):
         self.node = node = core.name
         self.core, self.device, self.guard = core, device, core.guard
-        self.layout = lay = layout(node)
-        self.columns = Columns.of(node)
+        self.layout = lay = layout(node, cfg.scheme)
+        self.columns = Columns.of(node, cfg.scheme)
         self.row = np.zeros(len(lay))                    # the node's signal vector
         blocks = {p: self.row[lay.rx[p].seq:lay.rx[p].payload.stop] for p in peers(node)}
         self.inbox = make_inbox(cfg, node, blocks)
         self.links = self.inbox.links
         self.publish = publish
-        self.encode = Encoder(node)
+        self.encode = Encoder(node, cfg.scheme)
         self.sent = lay.sent
         self.sat = lay["saturated"]
         self.record = record

@@ -149,7 +149,7 @@ class NodeProcess:
         dev, core = devs[node], nodes[node]
         del devs, nodes
         row_s = cfg.timing.Ts * cfg.output.decimate         # rows reach the file every FLUSH_S of the run
-        self.recorder = Recorder(Columns.of(node), cfg.timing.n_ticks // cfg.output.decimate + 2,
+        self.recorder = Recorder(Columns.of(node, cfg.scheme), cfg.timing.n_ticks // cfg.output.decimate + 2,
                                  self.out / f"{node}.csv", chunk_rows=max(1, int(round(FLUSH_S / row_s))))
         loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers)
         self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer)

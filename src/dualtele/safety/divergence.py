@@ -27,7 +27,7 @@ def row_beyond(row, idx, lim):
 
 class DivergenceCheck:
     def __init__(self, cfg, node: str):
-        lay = layout(node)
+        lay = layout(node, cfg.scheme)
         self.node, self.names = node, lay.names
         self.fname = "F_h" if ROLE[node] == "master" else "F_e"
         cols = lambda name: list(range(lay[name].start, lay[name].stop))     # noqa: E731

@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dualtele.messages.codec import HEADER, KINDS, MAGIC, SENDER_IDS, VERSION, DecodeError, decode
+from dualtele.messages.codec import HEADER, MAGIC, SENDER_IDS, VERSION, DecodeError, decode, kind_of
 from dualtele.messages.admission import NO_RULE
 from dualtele.messages.validate import ADMITTED, CHECK, N_STATE, S_RELEASE, S_SEQ, S_STAMP, VERDICTS, admit
-from dualtele.topology import ROLE, payload_size
+from dualtele.topology import payload_size
 from dualtele.transport.delay import DelayLine
 
 STAMP_WINDOW_NS = 86_400 * 10**9   # a send stamp more than a day from its release is garbage
@@ -62,17 +62,19 @@ class Inbox:
     """`blocks`: per peer a view of the node's vector [rx_<peer>_seq, payload...] to write
     into (own arrays when None); `limits`: per sender the payload's magnitude limits
     (messages/validate.py), or None for the codec's finiteness check alone; `rule`: the
-    admission rule (messages/admission.py), or None for none."""
+    admission rule (messages/admission.py), or None for none; `scheme`: the control scheme,
+    whose messages the peers send (topology.py)."""
 
     def __init__(self, node: str, peer_delays_ns: dict[str, int], limits: dict | None = None,
-                 blocks: dict[str, np.ndarray] | None = None, rule=None):
+                 blocks: dict[str, np.ndarray] | None = None, rule=None, scheme: str = "paper"):
         self.node = node
         self.limits = limits
+        self.scheme = scheme
         self.rule = rule.params() if rule is not None else NO_RULE
         self.channels = {}
         for p, d in peer_delays_ns.items():
-            n = payload_size(p)
-            prefix = np.frombuffer(HEADER.pack(MAGIC, VERSION, KINDS[ROLE[p]], SENDER_IDS[p], 0, 0, 0)[:8], np.uint8)
+            n = payload_size(p, scheme)
+            prefix = np.frombuffer(HEADER.pack(MAGIC, VERSION, kind_of(p, scheme), SENDER_IDS[p], 0, 0, 0)[:8], np.uint8)
             self.channels[p] = PeerChannel(p, DelayLine(d), blocks[p] if blocks else np.zeros(1 + n), prefix,
                                            limits[p] if limits else np.full(n, np.inf))
         self._chans = tuple(self.channels.values())
@@ -119,7 +121,7 @@ class Inbox:
             ch.drops[VERDICTS[code]] += 1
         else:                                     # the codec names what is wrong
             try:
-                decode(payload, self.limits, ch.peer)
+                decode(payload, self.limits, ch.peer, self.scheme)
                 reason = "invalid"                # (not reached: admit and the codec check alike)
             except DecodeError as e:
                 reason = e.reason

@@ -188,9 +188,9 @@ class RerunLogger:
 RUN_ID_ENV = "DUALTELE_RUN_ID"     # set by `dualtele launch` for its three nodes
 
 
-def node_columns(node: str):
+def node_columns(node: str, scheme: str = "paper"):
     from dualtele.io.timeseries import Columns
-    return Columns.of(node)
+    return Columns.of(node, scheme)
 
 
 def node_logger(cfg, node: str, run_dir: Path | None, mode: str | None = None) -> RerunLogger | None:
@@ -204,7 +204,7 @@ def node_logger(cfg, node: str, run_dir: Path | None, mode: str | None = None) -
     run_id = os.environ.get(RUN_ID_ENV) or cfg.transport.session_id
     lg = make_logger(cfg, run_dir, mode, rec_id=recording_id(cfg, run_id), nodes=(node,), derive="external")
     if lg is not None:
-        lg.prepare(node, node_columns(node))
+        lg.prepare(node, node_columns(node, cfg.scheme))
     return lg
 
 
