@@ -102,7 +102,9 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
     m = result.metrics
     click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "
-               f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}, max|S| {m['sliding']['max_abs_S']:.3g}")
+               f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}"
+               + (f", max|S| {m['sliding']['max_abs_S']:.3g}" if m['sliding']['max_abs_S'] is not None else "")
+               + ("" if cfg.scheme == "paper" else f" ({cfg.scheme} scheme)"))
     if not m["stable"]:
         click.echo(f"  diverged: {m.get('diverged')}", err=True)
 

@@ -1,4 +1,5 @@
-"""PNG figures in the manner of the paper's Figs. 3-5: per axis, positions and forces."""
+"""PNG figures in the manner of the paper's Figs. 3-5: per axis, positions and forces, and the
+sliding variable (the paper's scheme) or the slave's tracking error (a baseline scheme)."""
 
 from __future__ import annotations
 
@@ -44,8 +45,12 @@ def write_figures(data: dict, out_dir: Path, title: str) -> list[Path]:
         a.plot(s["t"], s[f"F_e_{ax_name}"], color=COLOURS["F_e"], label="$F_e$")
         a.set_ylabel(f"force {ax_name} [N]")
         a = axes[2, j]
-        a.plot(s["t"], s[f"S_{ax_name}"], color=COLOURS["S"], label="$S$")
-        a.set_ylabel(f"sliding variable S {ax_name} [m/s]")
+        if f"S_{ax_name}" in s:
+            a.plot(s["t"], s[f"S_{ax_name}"], color=COLOURS["S"], label="$S$")
+            a.set_ylabel(f"sliding variable S {ax_name} [m/s]")
+        else:                                   # a baseline scheme (docs/schemes.md): the tracking error
+            a.plot(s["t"], s[f"e_{ax_name}"], color=COLOURS["S"], label="$e = x_s - x_{sd}$")
+            a.set_ylabel(f"tracking error e {ax_name} [m]")
         a.set_xlabel("t [s]")
         for a in axes[:, j]:
             a.grid(alpha=0.3)

@@ -8,7 +8,8 @@ the delayed values it received), after the warm-up:
 rms: root mean square of the error's Euclidean norm; max: its largest value; nrmse: rms over
 the peak-to-peak range of the desired signal (the larger of the two axes' ranges), None when
 that range is zero. `stable` is false when a run left the configured limits (it is then cut
-short), went non-finite, or kept its commands saturated beyond `limits.saturation`.
+short), went non-finite, or kept its commands saturated beyond `limits.saturation`. The
+sliding variable S is the paper's scheme's (None under a baseline scheme).
 """
 
 from __future__ import annotations
@@ -58,7 +59,8 @@ def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, confi
     observer["slave"] = {k: v for k, v in error_stats(vec(data["slave"], "F_e")[ws],
                                                         vec(data["slave"], "F_e_hat")[ws]).items()
                          if k in ("rms", "nrmse")}
-    S = vec(data["slave"], "S")
+    sliding = "S_x" in data["slave"]                 # the paper's scheme only (docs/schemes.md)
+    S = vec(data["slave"], "S") if sliding else np.zeros((0, 2))
     max_S = float(np.max(np.abs(S))) if len(S) else 0.0
     saturation = {n: float(np.mean(data[n]["saturated"][window(n)])) if window(n).any() else 0.0 for n in data}
     worst = max(saturation, key=saturation.get)
@@ -74,7 +76,7 @@ def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, confi
         "objectives": objectives,
         "observer": observer,
         "saturation": saturation,
-        "sliding": {"max_abs_S": max_S,
-                    "max_abs_S_after_warmup": float(np.max(np.abs(S[ws]))) if ws.any() else None},
+        "sliding": {"max_abs_S": max_S if sliding else None,
+                    "max_abs_S_after_warmup": float(np.max(np.abs(S[ws]))) if sliding and ws.any() else None},
         "config_hash": config_hash,
     }

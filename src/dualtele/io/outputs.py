@@ -33,6 +33,7 @@ class RunWriter:
         self.close_series()
         if self.cfg.output.figures:
             from dualtele.io.figures import write_figures
-            write_figures(data, self.out / "figures", f"{self.cfg.name}: alpha = {self.cfg.alpha}, "
+            scheme = "" if self.cfg.scheme == "paper" else f" ({self.cfg.scheme} scheme)"
+            write_figures(data, self.out / "figures", f"{self.cfg.name}{scheme}: alpha = {self.cfg.alpha}, "
                           f"d = ({self.cfg.delays.d1}, {self.cfg.delays.d2}, {self.cfg.delays.d3}) s")
         write_json_atomic(self.out / "metrics.json", metrics)   # last: marks the run complete

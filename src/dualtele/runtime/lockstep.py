@@ -18,8 +18,7 @@ import numpy as np
 from dualtele.config import Experiment, base_dir_of
 from dualtele.devices.sim import SimMasterDevice, SimSlaveRobot
 from dualtele.io.timeseries import Columns, Recorder
-from dualtele.nodes.master import MasterNode
-from dualtele.nodes.slave import SlaveNode
+from dualtele.nodes.schemes import make_master, make_slave
 from dualtele.runtime.loop import NodeLoop
 from dualtele.topology import NODES
 from dualtele.transport.delay import seconds_to_ns
@@ -39,7 +38,8 @@ class RunResult:
 
 
 def build_nodes(cfg: Experiment):
-    """Simulated devices and the three nodes, seeded per node from the config's seed."""
+    """Simulated devices and the three nodes of the config's scheme, seeded per node from the
+    config's seed."""
     seed = cfg.timing.seed
     base = base_dir_of(cfg)
     devs = {
@@ -48,9 +48,9 @@ def build_nodes(cfg: Experiment):
         "slave": SimSlaveRobot(cfg.slave, cfg.env, cfg.timing, np.random.default_rng([seed, 3])),
     }
     nodes = {
-        "m1": MasterNode(cfg, "m1", devs["m1"]),
-        "m2": MasterNode(cfg, "m2", devs["m2"]),
-        "slave": SlaveNode(cfg, devs["slave"]),
+        "m1": make_master(cfg, "m1", devs["m1"]),
+        "m2": make_master(cfg, "m2", devs["m2"]),
+        "slave": make_slave(cfg, devs["slave"]),
     }
     return devs, nodes
 
@@ -74,8 +74,8 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     Ts_ns = seconds_to_ns(cfg.timing.Ts)
     dec = cfg.output.decimate
     cap = n_ticks // dec + 2
-    recorders = {n: (writer.recorder(n, Columns.of(n), cap) if writer else Recorder(Columns.of(n), cap))
-                 for n in NODES}
+    cols = {n: Columns.of(n, cfg.scheme) for n in NODES}
+    recorders = {n: (writer.recorder(n, cols[n], cap) if writer else Recorder(cols[n], cap)) for n in NODES}
     bus = MemoryBus(tamper=tamper)
     loops = build_loops(cfg, bus.publish, recorders, observers)
     bus.attach({n: lp.inbox for n, lp in loops.items()})

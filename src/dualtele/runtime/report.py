@@ -79,7 +79,7 @@ def summary(metrics: dict) -> str:
         return "n/a" if v is None else format(v * scale, fmt)
     o = metrics["objectives"]
     lines = [f"{'stable' if metrics['stable'] else 'UNSTABLE'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
-             f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {metrics['sliding']['max_abs_S']:.3g}"]
+             f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {f(metrics['sliding']['max_abs_S'])}"]
     for n, t in metrics.get("timing", {}).items():
         lines.append(f"  {n:5s} period error p50 {f(t['period_error_p50_s'], 1e3, '.3f')} ms, "
                      f"p99 {f(t['period_error_p99_s'], 1e3, '.3f')} ms, max {f(t['period_error_max_s'], 1e3, '.2f')} ms, "

@@ -50,6 +50,8 @@ def node_series(node: str, columns, signals: str = "plots") -> list[Series]:
     out: list[Series] = []
     seen: set[str] = set()
     for name, label in _plot_signals(node):
+        if name not in columns.slices:           # S: the paper's scheme only (docs/schemes.md)
+            continue
         for sfx, j in _axis_suffixes(columns, name):
             out.append(Series(f"{node}/{name}/{sfx}", label, label, j))
         seen.add(name)
