@@ -168,7 +168,8 @@ def _print_free(fr, agrees, against: str) -> None:
 @click.command()
 @config_argument
 @click.option("--vary", "varies", multiple=True, required=True, metavar="KEY=SPEC",
-              help="a swept key: start:stop:step (inclusive) or a,b,c; d1/d2/d3 mean delays.d1/... (repeatable)")
+              help="a swept key: start:stop:step (inclusive) or a,b,c; d1/d2/d3 mean delays.d1/..., d all three "
+                   "delays at once; scheme=paper,wave compares schemes (repeatable)")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="sweep folder: sweep.csv (one row per point, appended as points finish), map.png, sweep.json")
 @click.option("--analytic", is_flag=True,

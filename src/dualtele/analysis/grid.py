@@ -1,8 +1,8 @@
 """The grid of a sweep: ``--vary KEY=SPEC`` axes, the points, and how a point's values are
 written to and read back from the CSV (the identity that resuming relies on).
 
-* KEY is a dotted config key (``env.K_e``) or a shorthand (``d1``, ``d2``, ``d3`` for
-  ``delays.d1`` ...); SPEC is ``start:stop:step`` (stop included within float tolerance) or a
+* KEY is a dotted config key (``env.K_e``, ``scheme``) or a shorthand (``d1``, ``d2``, ``d3``
+  for ``delays.d1`` ..., ``d`` for all three delays at once); SPEC is ``start:stop:step`` (stop included within float tolerance) or a
   list ``a,b,c`` (one value is a list of one).
 """
 
@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import yaml
 
 SHORTHANDS = {"d1": "delays.d1", "d2": "delays.d2", "d3": "delays.d3"}
+LINKED = {"d": ("delays.d1", "delays.d2", "delays.d3")}       # one axis setting several keys
 
 
 class SweepError(ValueError):
@@ -26,6 +27,11 @@ class Axis:
     key: str          # full dotted key
     label: str        # as the user wrote it
     values: tuple
+    also: tuple = ()  # further keys set to the same value (a linked shorthand)
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return (self.key, *self.also)
 
 
 def _number(text: str, what: str) -> float:
@@ -53,7 +59,7 @@ def parse_vary(item: str) -> Axis:
         raise SweepError(f"--vary {item!r}: empty key")
     if not spec:
         raise SweepError(f"--vary {item!r}: no values")
-    key = SHORTHANDS.get(label, label)
+    key, *also = LINKED.get(label, (SHORTHANDS.get(label, label),))
     if ":" in spec:
         parts = spec.split(":")
         if len(parts) != 3:
@@ -81,11 +87,11 @@ def parse_vary(item: str) -> Axis:
         values = tuple(vals)
     if len(set(map(repr, values))) != len(values):
         raise SweepError(f"--vary {item!r}: repeated values")
-    return Axis(key, label, values)
+    return Axis(key, label, values, tuple(also))
 
 
 def grid(axes: list[Axis]) -> list[tuple]:
-    keys = [a.key for a in axes]
+    keys = [k for a in axes for k in a.keys]
     if len(set(keys)) != len(keys):
         raise SweepError("--vary: the same key is varied twice")
     return list(itertools.product(*(a.values for a in axes)))

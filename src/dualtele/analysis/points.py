@@ -43,7 +43,8 @@ class PointTask:
         from dualtele.config import build_config, set_dotted
         data = copy.deepcopy(self.base)
         for a, v in zip(self.axes, self.values):
-            set_dotted(data, a.key, v)
+            for k in a.keys:
+                set_dotted(data, k, v)
         where = ", ".join(f"{a.label}={format_value(v)}" for a, v in zip(self.axes, self.values))
         cfg = build_config(data, f"{self.source} [{where}]", self.base_dir)
         cfg._base_dir = self.base_dir
@@ -90,8 +91,8 @@ class PointJob:
             row[f"nrmse_{o}"] = ob.get("nrmse")
             row[f"rms_{o}"] = ob.get("rms")
         row["max_abs_S"] = m.get("sliding", {}).get("max_abs_S")
-        if task.analytic:
-            row.update(analytic_columns(self.cfg))
+        if task.analytic:       # the analyses model the paper's law: a baseline scheme's point has none
+            row.update(analytic_columns(self.cfg) if self.cfg.scheme == "paper" else dict.fromkeys(ANALYTIC_COLUMNS))
         row["wall_s"] = round(time.perf_counter() - self.t0, 3)
         return row
 
