@@ -1,4 +1,4 @@
-"""CLI commands of the stability analysis: ``passivity``, ``stability``, ``sweep``."""
+"""CLI commands of the analysis: ``passivity``, ``stability``, ``sweep``, ``compare``."""
 
 from __future__ import annotations
 
@@ -217,7 +217,41 @@ def sweep(config: Path, overrides, varies, out, analytic, workers, cluster, no_p
                        f" of {summary[f'{name}_compared']} decided points")
 
 
+@click.command()
+@config_argument
+@click.option("--schemes", "schemes", default="paper,direct,wave,tdpa", show_default=True,
+              help="the control schemes to run, comma-separated (docs/schemes.md)")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="comparison folder: compare.md (the table), compare.json, <objective>.png, <scheme>/ run folders")
+@click.option("--overwrite", is_flag=True, help="replace a comparison already in --out")
+@click.option("--workers", type=click.IntRange(1, 256), default=None, help="local processes (default: all cores)")
+@click.option("--no-free-response", is_flag=True, help="skip the free-response stability verdict of each scheme")
+@click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
+@user_errors
+def compare(config: Path, overrides, schemes, out, overwrite, workers, no_free_response, no_progress, as_json) -> None:
+    """Run CONFIG under several control schemes and compare them (table, figures, compare.json)."""
+    from dualtele.analysis.compare import CompareError, compare as run_compare, parse_schemes
+
+    cfg = load(config, overrides)
+    try:
+        names = parse_schemes(schemes)
+        summary = run_compare(cfg, str(config), names, out, workers, overwrite, not no_progress and not as_json,
+                              not no_free_response)
+    except CompareError as e:
+        raise UserError(str(e)) from None
+    except KeyboardInterrupt:
+        raise UserError(f"interrupted; the finished schemes' run folders are in {out}") from None
+    if as_json:
+        click.echo(_json({k: v for k, v in summary.items() if k != "table_markdown"}))
+        return
+    click.echo(summary["table_markdown"])
+    click.echo(f"{out}: {len(names)} schemes in {summary['wall_s']:.1f} s on {summary['workers']} processes; "
+               f"compare.md, compare.json, {len(summary['figures'])} figures")
+
+
 def register(cli) -> None:
     cli.add_command(passivity)
     cli.add_command(stability)
     cli.add_command(sweep)
+    cli.add_command(compare)

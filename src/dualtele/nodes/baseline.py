@@ -173,7 +173,8 @@ def slave_end(p, s, tm, ix, obs, tr, row, t, g, safe, xr0, xr1, fs0, fs1, fu0, f
 class Law:
     """A baseline scheme's side of one role: its tick kernel, the own signals it writes beyond
     the common ones, the received signals it reads (peer, signal; `{me}` is the reading
-    node's name, `other` a master's other master) and its parameters (cfg, node) -> values."""
+    node's name, `other` a master's other master; `seq`: that peer's sequence-number column)
+    and its parameters (cfg, node) -> values."""
     tick: Callable
     row: tuple[str, ...] = ()
     rx: tuple[tuple[str, str], ...] = ()
@@ -182,7 +183,10 @@ class Law:
 
 def _law_tables(lay, name: str, law: Law, common_row, common_rx) -> np.ndarray:
     other = {"m1": "m2", "m2": "m1"}.get(name, "")
-    rx = [lay.rx[other if peer == "other" else peer].signals[sig.format(me=name)] for peer, sig in law.rx]
+    rx = []
+    for peer, sig in law.rx:
+        got = lay.rx[other if peer == "other" else peer]
+        rx.append(got.seq if sig == "seq" else got.signals[sig.format(me=name)])
     return index_table(lay, common_row, common_rx + [lay[n] for n in law.row] + rx)     # the I_/J_ order
 
 

@@ -1,0 +1,79 @@
+"""The comparison's table and figures (`dualtele compare`, analysis/compare.py): one PNG per
+objective of eqs. 4-9 with every scheme overlaid, and the Markdown table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dualtele.io.metrics import OBJECTIVES  # noqa: E402
+
+SCHEME_COLOURS = {"paper": "tab:blue", "direct": "tab:red", "wave": "tab:green", "tdpa": "tab:purple"}
+LABELS = {"x_s": ("x_s", "x_{sd}", "m"), "x_m1": ("x_{m1}", "x_{m1d}", "m"), "x_m2": ("x_{m2}", "x_{m2d}", "m"),
+          "F_h1": ("F_{h1}", "F_{h1d}", "N"), "F_h2": ("F_{h2}", "F_{h2d}", "N"), "F_e": ("F_e", "F_{ed}", "N")}
+
+
+def objective_figures(entries: list[dict], out: Path, title: str) -> list[Path]:
+    """`<objective>.png` per objective: per axis the actual (solid) and desired (dashed) signal
+    of every scheme, and below them the error."""
+    paths = []
+    for name in OBJECTIVES:
+        act, des, unit = LABELS[name]
+        fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
+        for i, e in enumerate(entries):
+            if "series" not in e:
+                continue
+            s, col = e["series"][name], SCHEME_COLOURS.get(e["scheme"], "black")
+            z = 2 + len(entries) - i                      # the first scheme listed drawn on top
+            for j, ax in enumerate("xy"):
+                axes[0, j].plot(s["t"], s[f"actual_{ax}"], color=col, lw=1.2, label=e["scheme"], zorder=z)
+                axes[0, j].plot(s["t"], s[f"desired_{ax}"], "--", color=col, lw=0.8, zorder=z)
+                axes[1, j].plot(s["t"], np.asarray(s[f"actual_{ax}"]) - np.asarray(s[f"desired_{ax}"]), color=col,
+                                lw=1.0, label=e["scheme"], zorder=z)
+        for j, ax in enumerate("xy"):
+            axes[0, j].set_ylabel(f"${act}$ (solid), ${des}$ (dashed), {ax} [{unit}]")
+            axes[1, j].set_ylabel(f"${act} - {des}$, {ax} [{unit}]")
+            axes[1, j].set_xlabel("t [s]")
+            for a in axes[:, j]:
+                a.grid(alpha=0.3)
+        axes[0, 0].legend(loc="upper right", fontsize=8)
+        fig.suptitle(f"{title}: objective {name}")
+        fig.tight_layout()
+        p = out / f"{name}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def _f(v, fmt: str = ".3g") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def table_markdown(entries: list[dict]) -> str:
+    """One row per scheme: within limits, the free-response verdict (growth rate, 1/s), NRMSE
+    of the six objectives, peak forces, the hands' and the environment's work, TDPA's
+    dissipation and the lowest channel balance."""
+    head = ("| scheme | within limits | free response (rate 1/s) | " + " | ".join(f"NRMSE {o}" for o in OBJECTIVES)
+            + " | peak F_h1 / F_h2 / F_e [N] | hands' work [J] | env. work [J] | dissipated [J] | min channel balance [J] |")
+    rows = [head, "|" + "---|" * (head.count("|") - 1)]
+    for e in entries:
+        if "error" in e:
+            rows.append(f"| {e['scheme']} | failed: {e['error']} |" + " |" * (head.count("|") - 3))
+            continue
+        fr = e.get("free_response")
+        verdict = f"{fr['verdict']} ({_f(fr['growth_rate'], '+.3f')})" if fr else "-"
+        pk = e["peak_force_N"]
+        en = e["energy_J"]
+        diss = sum(e["dissipated_J"].values()) if "dissipated_J" in e else None
+        bal = min(e["channel_balance_min_J"].values()) if "channel_balance_min_J" in e else None
+        rows.append(f"| {e['scheme']} | {'yes' if e['within_limits'] else 'no'} | {verdict} | "
+                    + " | ".join(_f(e["nrmse"][o]) for o in OBJECTIVES)
+                    + f" | {_f(pk['F_h1'])} / {_f(pk['F_h2'])} / {_f(pk['F_e'])} | {_f(en['hand_m1'] + en['hand_m2'])}"
+                    f" | {_f(en['environment'])} | {_f(diss)} | {_f(bal)} |")
+    return "\n".join(rows)
