@@ -48,8 +48,8 @@ def per_call_us(fn, n: int) -> float:
     return best
 
 
-def rtf(name: str, duration: float | None, repeats: int) -> dict:
-    sets = ["output.figures=false"] + ([f"timing.duration={duration}"] if duration else [])
+def rtf(name: str, duration: float | None, repeats: int, overrides=()) -> dict:
+    sets = ["output.figures=false", *overrides] + ([f"timing.duration={duration}"] if duration else [])
     cfg = load_config(ROOT / "configs/paper" / f"{name}.yaml", sets)
     best = None
     for _ in range(repeats):
@@ -71,11 +71,12 @@ def uncompiled(name: str, duration: float | None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def split(n: int = 3000) -> dict:
-    """Per-tick cost of each part of the three nodes' loops at 1 kHz, 2 s into experiment 1."""
-    cfg = load_config(ROOT / "configs/paper/exp1_1khz.yaml", ["timing.duration=6"])
+def split(n: int = 3000, overrides=()) -> dict:
+    """Per-tick cost of each part of the three nodes' loops at 1 kHz, 2 s into experiment 1
+    (`overrides`: e.g. ["scheme=wave"])."""
+    cfg = load_config(ROOT / "configs/paper/exp1_1khz.yaml", ["timing.duration=6", *overrides])
     bus = MemoryBus()
-    recs = {x: Recorder(Columns.of(x), 8000) for x in NODES}
+    recs = {x: Recorder(Columns.of(x, cfg.scheme), 8000) for x in NODES}
     loops = build_loops(cfg, bus.publish, recs)
     bus.attach({x: lp.inbox for x, lp in loops.items()})
     Ts = 1_000_000
