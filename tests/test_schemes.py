@@ -271,3 +271,20 @@ def test_wave_scheme_in_three_processes(tmp_path):
         assert e is not None and e <= 0.05, (name, e)
     for ch, b in channel_balance(data, "wave").items():
         assert b.min() >= -1e-9, ch
+
+
+def test_baselines_take_no_delay(paper):
+    """No baseline node's parameters depend on the delays (the channel sees them, no law does)."""
+    for scheme in SCHEMES[1:]:
+        _, a = build_nodes(paper("exp1", f"scheme={scheme}", "delays.d1=0", "delays.d2=0", "delays.d3=0"))
+        _, b = build_nodes(paper("exp1", f"scheme={scheme}", "delays.d1=0.4", "delays.d2=0.9", "delays.d3=0.2"))
+        for n in NODES:
+            assert np.array_equal(a[n].P, b[n].P) and np.array_equal(a[n].ix, b[n].ix), (scheme, n)
+
+
+def test_docs_schemes_lists_the_baselines_columns():
+    from conftest import ROOT
+    from dualtele.topology import outputs_markdown
+    doc = (ROOT / "docs" / "schemes.md").read_text()
+    for scheme in SCHEMES[1:]:
+        assert outputs_markdown(scheme).strip() in doc, f"regenerate docs/schemes.md's {scheme} columns"

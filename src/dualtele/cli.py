@@ -112,7 +112,9 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
 @cli.command()
 @click.option("--markdown", is_flag=True, help="print the field reference as Markdown (docs/config.md)")
 @click.option("--outputs", is_flag=True, help="print the recorded columns of each node as Markdown (docs/outputs.md)")
-def schema(markdown: bool, outputs: bool) -> None:
+@click.option("--scheme", type=click.Choice(("paper", "direct", "wave", "tdpa")), default="paper", show_default=True,
+              help="with --outputs: the columns under this control scheme (docs/schemes.md)")
+def schema(markdown: bool, outputs: bool, scheme: str) -> None:
     """Print the configuration schema (JSON schema, or the Markdown field reference), or the
     nodes' recorded columns (from the signal declaration)."""
     import json
@@ -120,7 +122,7 @@ def schema(markdown: bool, outputs: bool) -> None:
     from dualtele.config import schema_markdown
     if outputs:
         from dualtele.topology import outputs_markdown
-        click.echo(outputs_markdown())
+        click.echo(outputs_markdown(scheme))
     elif markdown:
         click.echo(schema_markdown())
     else:

@@ -4,7 +4,8 @@
   12). The background is the analysis margin as a filled contour with a colour bar (the
   sampled-data margin with ``--analytic``, the measure meant for the running system; without
   it, the free response's measured decay rate), blue where the loop decays, red where it grows,
-  on a scale symmetric about zero. The zero contour (the stability boundary) is a solid line,
+  on a scale symmetric about zero (cells, not a contour, along an axis of words such as
+  ``scheme``: nothing lies between two schemes). The zero contour (the stability boundary) is a solid line,
   and the continuous analysis' boundary is dashed. The free-response verdicts are markers.
 * One varied key: the margins against the key (sampled and continuous analyses, and the free
   response's decay rate with its 95 % interval, markers by verdict) above the slave-position
@@ -124,7 +125,7 @@ def _plot_2d(plt, mpl, rows, axes, title):
             if i is not None and j is not None:
                 Z[j, i] = get(r)
                 Zc[j, i] = _num(r.get("an_margin")) if col == "sa_margin" else np.nan
-        if len(gx) >= 2 and len(gy) >= 2 and np.isfinite(Z).sum() >= 3:
+        if len(gx) >= 2 and len(gy) >= 2 and np.isfinite(Z).sum() >= 3 and not (xa.cat or ya.cat):
             ax.contourf(gx, gy, np.ma.masked_invalid(Z), levels=levels, cmap="RdBu", norm=norm, extend="both")
             if np.nanmin(Z) < 0 < np.nanmax(Z):
                 ax.contour(gx, gy, np.ma.masked_invalid(Z), levels=[0.0], colors="black", linewidths=1.8)

@@ -10,9 +10,9 @@ from typing import Literal
 from pydantic import Field
 
 from dualtele.config.base import Q, Strict
+from dualtele.topology import SCHEMES
 
-SCHEMES = ("paper", "direct", "wave", "tdpa")
-SchemeName = Literal["paper", "direct", "wave", "tdpa"]
+SchemeName = Literal[SCHEMES]          # the schemes the signal declaration knows (topology.py)
 SCHEME_DOC = ("control scheme: paper (the sliding-mode impedance law, eqs. 10-22), direct (force reflection "
               "without compensation), wave (wave variables on every channel), tdpa (direct with time-domain "
               "passivity control on every channel); docs/schemes.md")

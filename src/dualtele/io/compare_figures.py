@@ -59,7 +59,7 @@ def table_markdown(entries: list[dict]) -> str:
     """One row per scheme: within limits, the free-response verdict (growth rate, 1/s), NRMSE
     of the six objectives, peak forces, the hands' and the environment's work, TDPA's
     dissipation and the lowest channel balance."""
-    head = ("| scheme | within limits | free response (rate 1/s) | " + " | ".join(f"NRMSE {o}" for o in OBJECTIVES)
+    head = ("| scheme | within limits | free response (growth rate 1/s) | " + " | ".join(f"NRMSE {o}" for o in OBJECTIVES)
             + " | peak F_h1 / F_h2 / F_e [N] | hands' work [J] | env. work [J] | dissipated [J] | min channel balance [J] |")
     rows = [head, "|" + "---|" * (head.count("|") - 1)]
     for e in entries:
