@@ -25,12 +25,12 @@ import numpy as np
 from dualtele.control.baseline import device_force, pd_torque
 from dualtele.control.computed_torque import computed_torque
 from dualtele.control.master import reflected_weights
-from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD, TRUTH_F, TRUTH_X, TRUTH_XD
+from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD
 from dualtele.devices.rr import N_TERMS, pinocchio_terms, rr_terms
 from dualtele.devices.sim import arm_terms
 from dualtele.estimation.kalman import initial_state, make_observer, observer_update, recursive_step
 from dualtele.jit import kernel
-from dualtele.nodes.common import index_table, pack_observer, warm_tick
+from dualtele.nodes.common import index_table, pack_observer, warm_tick, write_sensed
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import blend, limit_max, slave_hold_acceleration
 from dualtele.topology import layout
@@ -64,17 +64,25 @@ J_LAW = len(SLAVE_ROW) + 2 * len(SLAVE_RX)
 
 
 @kernel
+def force_used(p, X, a_at, k_at, b1_at, ext, sensor, u0, u1, obs):
+    """The steady-gain observer step on X (eqs. 43-49; input u, last tick's command) unless the
+    recursive filter runs outside the kernel (ext), then the force the law uses: the sensor's
+    or the estimate."""
+    if ext == 0.0:
+        observer_update(X, p[a_at:a_at + 16], p[b1_at], p[k_at:k_at + 8], u0, u1,
+                        obs[OBS_X], obs[OBS_X + 1], obs[OBS_XD], obs[OBS_XD + 1])
+    if sensor > 0.0:
+        return obs[OBS_F], obs[OBS_F + 1]
+    return X[6], X[7]
+
+
+@kernel
 def master_begin(p, s, coef, tm, obs):
     """Arm terms, the observer step (input: last tick's command) -> the hand force used."""
     if p[P_CLOSED] > 0.0:
         rr_terms(coef, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], tm)
-    X = s[S_X:S_X + 8]
-    if p[P_OBS_EXT] == 0.0:                                            # eqs. 43-49, steady gain
-        observer_update(X, p[P_OBS_A:P_OBS_A + 16], p[P_OBS_B1], p[P_OBS_K:P_OBS_K + 8],
-                        s[S_UPREV], s[S_UPREV + 1], obs[OBS_X], obs[OBS_X + 1], obs[OBS_XD], obs[OBS_XD + 1])
-    if p[P_SENSOR] > 0.0:
-        return obs[OBS_F], obs[OBS_F + 1]
-    return X[6], X[7]
+    return force_used(p, s[S_X:S_X + 8], P_OBS_A, P_OBS_K, P_OBS_B1, p[P_OBS_EXT], p[P_SENSOR],
+                      s[S_UPREV], s[S_UPREV + 1], obs)
 
 
 @kernel
@@ -94,14 +102,9 @@ def master_end(p, s, ix, obs, tr, row, t, g, safe, f0, f1, gf, r0, r1, fu0, fu1)
     xs, xo = ix[I_RX_S_X], ix[I_RX_O_X]
     has = p[P_TRUTH] > 0.0
     row[ix[I_T]] = t
+    write_sensed(row, obs, tr, has, ix[I_XMEAS], ix[I_XDMEAS], ix[I_X], ix[I_XD], ix[I_FH], ix[I_FHSENS])
     for a in range(2):
-        row[ix[I_XMEAS] + a] = obs[OBS_X + a]
-        row[ix[I_XDMEAS] + a] = obs[OBS_XD + a]
         row[ix[I_FHUSED] + a] = fu0 if a == 0 else fu1
-        row[ix[I_X] + a] = tr[TRUTH_X + a] if has else obs[OBS_X + a]
-        row[ix[I_XD] + a] = tr[TRUTH_XD + a] if has else obs[OBS_XD + a]
-        row[ix[I_FH] + a] = tr[TRUTH_F + a] if has else obs[OBS_F + a]
-        row[ix[I_FHSENS] + a] = obs[OBS_F + a]
         row[ix[I_FHHAT] + a] = s[S_X + 6 + a]
         row[ix[I_R] + a] = r0 if a == 0 else r1
         row[ix[I_XDES] + a] = p[P_WXS] * row[xs + a] + p[P_WXO] * row[xo + a]     # eqs. 5-6
@@ -119,13 +122,8 @@ def slave_begin(p, s, coef, tm, obs, hold_now):
         rr_terms(coef, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], tm)
     if hold_now:                                       # went safe now (or the first tick): hold here
         s[T_HOLD], s[T_HOLD + 1] = obs[OBS_X], obs[OBS_X + 1]
-    X = s[T_X:T_X + 8]
-    if p[Q_OBS_EXT] == 0.0:
-        observer_update(X, p[Q_OBS_A:Q_OBS_A + 16], p[Q_OBS_B1], p[Q_OBS_K:Q_OBS_K + 8],
-                        s[T_UPREV], s[T_UPREV + 1], obs[OBS_X], obs[OBS_X + 1], obs[OBS_XD], obs[OBS_XD + 1])
-    if p[Q_SENSOR] > 0.0:
-        return obs[OBS_F], obs[OBS_F + 1]
-    return X[6], X[7]
+    return force_used(p, s[T_X:T_X + 8], Q_OBS_A, Q_OBS_K, Q_OBS_B1, p[Q_OBS_EXT], p[Q_SENSOR],
+                      s[T_UPREV], s[T_UPREV + 1], obs)
 
 
 @kernel
@@ -146,16 +144,11 @@ def slave_end(p, s, tm, ix, obs, tr, row, t, g, safe, xr0, xr1, fs0, fs1, fu0, f
     al = p[Q_AL]
     has = p[Q_TRUTH] > 0.0
     row[ix[J_T]] = t
+    write_sensed(row, obs, tr, has, ix[J_XMEAS], ix[J_XDMEAS], ix[J_X], ix[J_XD], ix[J_FE], ix[J_FESENS])
     for a in range(2):
         x_sd = al * row[ix[J_M1 + R_X] + a] + (1.0 - al) * row[ix[J_M2 + R_X] + a]           # eq. 4
         v_sd = al * row[ix[J_M1 + R_XD] + a] + (1.0 - al) * row[ix[J_M2 + R_XD] + a]
-        row[ix[J_XMEAS] + a] = obs[OBS_X + a]
-        row[ix[J_XDMEAS] + a] = obs[OBS_XD + a]
         row[ix[J_FEUSED] + a] = fu0 if a == 0 else fu1
-        row[ix[J_X] + a] = tr[TRUTH_X + a] if has else obs[OBS_X + a]
-        row[ix[J_XD] + a] = tr[TRUTH_XD + a] if has else obs[OBS_XD + a]
-        row[ix[J_FE] + a] = tr[TRUTH_F + a] if has else obs[OBS_F + a]
-        row[ix[J_FESENS] + a] = obs[OBS_F + a]
         row[ix[J_FEHAT] + a] = s[T_X + 6 + a]
         row[ix[J_XSD] + a] = x_sd
         row[ix[J_XREF] + a] = xr0 if a == 0 else xr1
@@ -198,6 +191,19 @@ def _pack_law(p: np.ndarray, at: int, law: Law, cfg, name: str) -> None:
         p[at:at + len(vals)] = vals
 
 
+def _sense(node, dev, x_at: int, u_at: int):
+    """The device's observation and truth, Pinocchio's terms where there is no closed form,
+    and the filterpy recursion of the observer (gain "recursive") outside the kernel."""
+    obs, tr = dev.observe(), dev.truth()
+    if not node.closed:
+        pinocchio_terms(node.arm, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], node.T)
+    if node._recursive is not None:
+        X = node.S[x_at:x_at + 8].reshape(4, 2)
+        X[:], node._recursive = recursive_step(node.obs_model, X, node._recursive, node.S[u_at:u_at + 2],
+                                               obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
+    return obs, (tr if tr is not None else node._dummy_truth)
+
+
 class BaselineMaster:
     """A baseline master: the device, its observer and safety, and the law's compiled tick."""
 
@@ -234,17 +240,9 @@ class BaselineMaster:
         warm_tick(self, self.law.tick, self.device, row)
 
     def tick(self, t_ns: int, row: np.ndarray, g: float, entered_safe: bool = False) -> None:
-        dev = self.device
-        obs, tr = dev.observe(), dev.truth()
-        if not self.closed:
-            pinocchio_terms(self.arm, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], self.T)
-        if self._recursive is not None:
-            X = self.S[S_X:S_X + 8].reshape(4, 2)
-            X[:], self._recursive = recursive_step(self.obs_model, X, self._recursive, self.S[S_UPREV:S_UPREV + 2],
-                                                   obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
-        self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr if tr is not None else self._dummy_truth,
-                      row, t_ns * 1e-9, g, self.guard.safe)
-        dev.command_force(row[self.f_cmd])
+        obs, tr = _sense(self, self.device, S_X, S_UPREV)
+        self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe)
+        self.device.command_force(row[self.f_cmd])
 
 
 class BaselineSlave:
@@ -280,16 +278,9 @@ class BaselineSlave:
         warm_tick(self, self.law.tick, self.robot, row, True)
 
     def tick(self, t_ns: int, row: np.ndarray, g: float, entered_safe: bool = False) -> None:
-        rob = self.robot
-        obs, tr = rob.observe(), rob.truth()
-        if not self.closed:
-            pinocchio_terms(self.arm, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], self.T)
-        if self._recursive is not None:
-            X = self.S[T_X:T_X + 8].reshape(4, 2)
-            X[:], self._recursive = recursive_step(self.obs_model, X, self._recursive, self.S[T_UPREV:T_UPREV + 2],
-                                                   obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
+        obs, tr = _sense(self, self.robot, T_X, T_UPREV)
         hold_now = entered_safe or not self._started
         self._started = True
-        self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr if tr is not None else self._dummy_truth,
-                      row, t_ns * 1e-9, g, self.guard.safe, hold_now)
-        rob.command_torque(row[self.tau])
+        self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe,
+                      hold_now)
+        self.robot.command_torque(row[self.tau])

@@ -1,8 +1,12 @@
-"""What the nodes' start-up shares: index tables into the signal vector, observer packing."""
+"""What the nodes share: index tables into the signal vector, observer packing, the warm-up,
+and the compiled write of what a device sensed into the vector."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from dualtele.devices.interfaces import OBS_F, OBS_X, OBS_XD, TRUTH_F, TRUTH_X, TRUTH_XD
+from dualtele.jit import kernel
 
 
 def index_table(layout, names, extra=()) -> np.ndarray:
@@ -34,3 +38,16 @@ def warm_tick(node, tick, device, row: np.ndarray, *extra) -> None:
         pinocchio_terms(node.arm, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], T)
     tick(node.P, node.S.copy(), node.coef, T, node.ix, obs.copy(),
          (tr if tr is not None else np.zeros(8)).copy(), row.copy(), 0.0, 1.0, False, *extra)
+
+
+@kernel
+def write_sensed(row, obs, tr, has, c_xmeas, c_xdmeas, c_x, c_xd, c_f, c_fsens):
+    """Both axes of the measured position and velocity, the true (simulation; else measured)
+    position, velocity and force, and the force sensor, at the given columns of `row`."""
+    for a in range(2):
+        row[c_xmeas + a] = obs[OBS_X + a]
+        row[c_xdmeas + a] = obs[OBS_XD + a]
+        row[c_x + a] = tr[TRUTH_X + a] if has else obs[OBS_X + a]
+        row[c_xd + a] = tr[TRUTH_XD + a] if has else obs[OBS_XD + a]
+        row[c_f + a] = tr[TRUTH_F + a] if has else obs[OBS_F + a]
+        row[c_fsens + a] = obs[OBS_F + a]

@@ -13,13 +13,13 @@ import numpy as np
 
 from dualtele.config import Experiment
 from dualtele.control.master import MasterParams, master_law, reflected_weights
-from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD, TRUTH_F, TRUTH_X, TRUTH_XD, MasterDevice
+from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD, MasterDevice
 from dualtele.devices.rr import N_TERMS, pinocchio_terms, rr_terms
 from dualtele.devices.sim import arm_terms
 from dualtele.estimation.differentiator import D_A, N_DIFF, diff_update, lowpass_coefficient
 from dualtele.estimation.kalman import initial_state, make_observer, observer_update, recursive_step
 from dualtele.jit import kernel
-from dualtele.nodes.common import index_table, pack_observer, warm_tick
+from dualtele.nodes.common import index_table, pack_observer, warm_tick, write_sensed
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import limit_norm, master_safe_force
 from dualtele.topology import layout
@@ -67,17 +67,12 @@ def master_tick(p, s, coef, tm, ix, obs, tr, row, t, g, safe):
     xs, xo = ix[I_RX_S_X], ix[I_RX_O_X]
     has = p[P_TRUTH] > 0.0
     row[ix[I_T]] = t
+    write_sensed(row, obs, tr, has, ix[I_XMEAS], ix[I_XDMEAS], ix[I_X], ix[I_XD], ix[I_FH], ix[I_FHSENS])
     for a in range(2):
         fu = fu0 if a == 0 else fu1
-        row[ix[I_XMEAS] + a] = obs[OBS_X + a]
-        row[ix[I_XDMEAS] + a] = obs[OBS_XD + a]
         row[ix[I_ACC] + a] = d[D_A + a]
         row[ix[I_AMODEL] + a] = am0 if a == 0 else am1
         row[ix[I_FHUSED] + a] = fu
-        row[ix[I_X] + a] = tr[TRUTH_X + a] if has else obs[OBS_X + a]
-        row[ix[I_XD] + a] = tr[TRUTH_XD + a] if has else obs[OBS_XD + a]
-        row[ix[I_FH] + a] = tr[TRUTH_F + a] if has else obs[OBS_F + a]
-        row[ix[I_FHSENS] + a] = obs[OBS_F + a]
         row[ix[I_FHHAT] + a] = X[6 + a]
         row[ix[I_R] + a] = r0 if a == 0 else r1
         row[ix[I_XDES] + a] = p[P_WXS] * row[xs + a] + p[P_WXO] * row[xo + a]     # eqs. 5-6

@@ -9,12 +9,12 @@ import numpy as np
 from dualtele.config import Experiment
 from dualtele.control.computed_torque import computed_torque
 from dualtele.control.slave import SlaveParams, slave_axis
-from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD, TRUTH_F, TRUTH_X, TRUTH_XD, SlaveRobot
+from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD, SlaveRobot
 from dualtele.devices.rr import N_TERMS, pinocchio_terms, rr_terms
 from dualtele.devices.sim import arm_terms
 from dualtele.estimation.kalman import initial_state, make_observer, observer_update, recursive_step
 from dualtele.jit import kernel
-from dualtele.nodes.common import index_table, pack_observer, warm_tick
+from dualtele.nodes.common import index_table, pack_observer, warm_tick, write_sensed
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import blend, limit_max, slave_hold_acceleration
 from dualtele.topology import layout
@@ -74,14 +74,9 @@ def slave_tick(p, s, coef, tm, ix, obs, tr, row, t, g, safe, hold_now):
     has = p[P_TRUTH] > 0.0
     al = p[P_AL]
     row[ix[I_T]] = t
+    write_sensed(row, obs, tr, has, ix[I_XMEAS], ix[I_XDMEAS], ix[I_X], ix[I_XD], ix[I_FE], ix[I_FESENS])
     for a in range(2):
-        row[ix[I_XMEAS] + a] = obs[OBS_X + a]
-        row[ix[I_XDMEAS] + a] = obs[OBS_XD + a]
         row[ix[I_FEUSED] + a] = fu0 if a == 0 else fu1
-        row[ix[I_X] + a] = tr[TRUTH_X + a] if has else obs[OBS_X + a]
-        row[ix[I_XD] + a] = tr[TRUTH_XD + a] if has else obs[OBS_XD + a]
-        row[ix[I_FE] + a] = tr[TRUTH_F + a] if has else obs[OBS_F + a]
-        row[ix[I_FESENS] + a] = obs[OBS_F + a]
         row[ix[I_FEHAT] + a] = X[6 + a]
         row[ix[I_FED] + a] = al * row[ix[I_M1 + R_FH] + a] + (1.0 - al) * row[ix[I_M2 + R_FH] + a]     # eq. 9
     for i, v in ((I_XSD, xsd0), (I_E, e0), (I_ED, ed0), (I_S, S0), (I_AS, as0)):
