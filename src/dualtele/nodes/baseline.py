@@ -26,11 +26,12 @@ from dualtele.control.baseline import device_force, pd_torque
 from dualtele.control.computed_torque import computed_torque
 from dualtele.control.master import reflected_weights
 from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD
-from dualtele.devices.rr import N_TERMS, pinocchio_terms, rr_terms
+from dualtele.devices.rr import N_TERMS, rr_terms
 from dualtele.devices.sim import arm_terms
-from dualtele.estimation.kalman import initial_state, make_observer, observer_update, recursive_step
+from dualtele.estimation.kalman import initial_state, make_observer, observer_update
 from dualtele.jit import kernel
-from dualtele.nodes.common import index_table, pack_observer, warm_tick, write_sensed
+from dualtele.nodes.common import (MASTER_TAIL, index_table, pack_observer, sense, warm_tick, write_master_tail,
+                                   write_sensed)
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import blend, limit_max, slave_hold_acceleration
 from dualtele.topology import layout
@@ -42,8 +43,7 @@ P_OBS_A, P_OBS_K, P_LAW = 12, 28, 36
 N_P = P_LAW + N_LAW
 S_X, S_UPREV, S_LAW = 0, 8, 10
 N_S = S_LAW + 16
-MASTER_ROW = ("t", "x_meas", "xd_meas", "F_h_used", "x", "xd", "F_h", "F_h_sensor", "F_h_hat", "r", "x_des",
-              "F_cmd", "saturated", "safe", "engage")
+MASTER_ROW = ("t", "x_meas", "xd_meas", "F_h_used", "x", "xd", "F_h", "F_h_sensor", "F_h_hat") + MASTER_TAIL
 (I_T, I_XMEAS, I_XDMEAS, I_FHUSED, I_X, I_XD, I_FH, I_FHSENS, I_FHHAT, I_R, I_XDES, I_FCMD, I_SAT, I_SAFE,
  I_ENGAGE, I_RX_S_X, I_RX_S_FE, I_RX_O_X, I_RX_O_FH) = range(len(MASTER_ROW) + 4)
 I_LAW = len(MASTER_ROW) + 4
@@ -106,12 +106,7 @@ def master_end(p, s, ix, obs, tr, row, t, g, safe, f0, f1, gf, r0, r1, fu0, fu1)
     for a in range(2):
         row[ix[I_FHUSED] + a] = fu0 if a == 0 else fu1
         row[ix[I_FHHAT] + a] = s[S_X + 6 + a]
-        row[ix[I_R] + a] = r0 if a == 0 else r1
-        row[ix[I_XDES] + a] = p[P_WXS] * row[xs + a] + p[P_WXO] * row[xo + a]     # eqs. 5-6
-        row[ix[I_FCMD] + a] = fc0 if a == 0 else fc1
-    row[ix[I_SAT]] = 1.0 if saturated else 0.0
-    row[ix[I_SAFE]] = 1.0 if safe else 0.0
-    row[ix[I_ENGAGE]] = g
+    write_master_tail(row, ix, I_R, xs, xo, p[P_WXS], p[P_WXO], r0, r1, fc0, fc1, saturated, safe, g)
     return k
 
 
@@ -191,19 +186,6 @@ def _pack_law(p: np.ndarray, at: int, law: Law, cfg, name: str) -> None:
         p[at:at + len(vals)] = vals
 
 
-def _sense(node, dev, x_at: int, u_at: int):
-    """The device's observation and truth, Pinocchio's terms where there is no closed form,
-    and the filterpy recursion of the observer (gain "recursive") outside the kernel."""
-    obs, tr = dev.observe(), dev.truth()
-    if not node.closed:
-        pinocchio_terms(node.arm, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], node.T)
-    if node._recursive is not None:
-        X = node.S[x_at:x_at + 8].reshape(4, 2)
-        X[:], node._recursive = recursive_step(node.obs_model, X, node._recursive, node.S[u_at:u_at + 2],
-                                               obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
-    return obs, (tr if tr is not None else node._dummy_truth)
-
-
 class BaselineMaster:
     """A baseline master: the device, its observer and safety, and the law's compiled tick."""
 
@@ -240,7 +222,7 @@ class BaselineMaster:
         warm_tick(self, self.law.tick, self.device, row)
 
     def tick(self, t_ns: int, row: np.ndarray, g: float, entered_safe: bool = False) -> None:
-        obs, tr = _sense(self, self.device, S_X, S_UPREV)
+        obs, tr = sense(self, self.device, S_X, self.S[S_UPREV:S_UPREV + 2])
         self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe)
         self.device.command_force(row[self.f_cmd])
 
@@ -278,7 +260,7 @@ class BaselineSlave:
         warm_tick(self, self.law.tick, self.robot, row, True)
 
     def tick(self, t_ns: int, row: np.ndarray, g: float, entered_safe: bool = False) -> None:
-        obs, tr = _sense(self, self.robot, T_X, T_UPREV)
+        obs, tr = sense(self, self.robot, T_X, self.S[T_UPREV:T_UPREV + 2])
         hold_now = entered_safe or not self._started
         self._started = True
         self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe,

@@ -14,12 +14,13 @@ import numpy as np
 from dualtele.config import Experiment
 from dualtele.control.master import MasterParams, master_law, reflected_weights
 from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD, MasterDevice
-from dualtele.devices.rr import N_TERMS, pinocchio_terms, rr_terms
+from dualtele.devices.rr import N_TERMS, rr_terms
 from dualtele.devices.sim import arm_terms
 from dualtele.estimation.differentiator import D_A, N_DIFF, diff_update, lowpass_coefficient
-from dualtele.estimation.kalman import initial_state, make_observer, observer_update, recursive_step
+from dualtele.estimation.kalman import initial_state, make_observer, observer_update
 from dualtele.jit import kernel
-from dualtele.nodes.common import index_table, pack_observer, warm_tick, write_sensed
+from dualtele.nodes.common import (MASTER_TAIL, index_table, pack_observer, sense, warm_tick, write_master_tail,
+                                   write_sensed)
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import limit_norm, master_safe_force
 from dualtele.topology import layout
@@ -31,8 +32,7 @@ N_P = 40
 S_X, S_DIFF, S_RPREV = 0, 8, 8 + N_DIFF
 N_S = S_RPREV + 2
 # the index table: where the tick's signals sit in the vector
-ROW = ("t", "x_meas", "xd_meas", "acc", "a_model", "F_h_used", "x", "xd", "F_h", "F_h_sensor", "F_h_hat",
-       "r", "x_des", "F_cmd", "saturated", "safe", "engage")
+ROW = ("t", "x_meas", "xd_meas", "acc", "a_model", "F_h_used", "x", "xd", "F_h", "F_h_sensor", "F_h_hat") + MASTER_TAIL
 (I_T, I_XMEAS, I_XDMEAS, I_ACC, I_AMODEL, I_FHUSED, I_X, I_XD, I_FH, I_FHSENS, I_FHHAT, I_R, I_XDES, I_FCMD,
  I_SAT, I_SAFE, I_ENGAGE, I_RX_S_X, I_RX_S_FE, I_RX_O_X, I_RX_O_FH) = range(len(ROW) + 4)
 
@@ -69,17 +69,11 @@ def master_tick(p, s, coef, tm, ix, obs, tr, row, t, g, safe):
     row[ix[I_T]] = t
     write_sensed(row, obs, tr, has, ix[I_XMEAS], ix[I_XDMEAS], ix[I_X], ix[I_XD], ix[I_FH], ix[I_FHSENS])
     for a in range(2):
-        fu = fu0 if a == 0 else fu1
         row[ix[I_ACC] + a] = d[D_A + a]
         row[ix[I_AMODEL] + a] = am0 if a == 0 else am1
-        row[ix[I_FHUSED] + a] = fu
+        row[ix[I_FHUSED] + a] = fu0 if a == 0 else fu1
         row[ix[I_FHHAT] + a] = X[6 + a]
-        row[ix[I_R] + a] = r0 if a == 0 else r1
-        row[ix[I_XDES] + a] = p[P_WXS] * row[xs + a] + p[P_WXO] * row[xo + a]     # eqs. 5-6
-        row[ix[I_FCMD] + a] = fc0 if a == 0 else fc1
-    row[ix[I_SAT]] = 1.0 if saturated else 0.0
-    row[ix[I_SAFE]] = 1.0 if safe else 0.0
-    row[ix[I_ENGAGE]] = g
+    write_master_tail(row, ix, I_R, xs, xo, p[P_WXS], p[P_WXO], r0, r1, fc0, fc1, saturated, safe, g)
 
 
 class MasterNode:
@@ -128,15 +122,6 @@ class MasterNode:
     def tick(self, t_ns: int, row: np.ndarray, g: float, entered_safe: bool = False) -> None:
         """One tick: `row` is the node's signal vector (received blocks already current), g the
         law's weight; `entered_safe` is the slave's cue to hold (a master holds nothing)."""
-        dev = self.device
-        obs = dev.observe()
-        tr = dev.truth()
-        if not self.closed:
-            pinocchio_terms(self.arm, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], self.T)
-        if self._recursive is not None:          # the full filterpy recursion, outside the kernel
-            X = self.S[S_X:S_X + 8].reshape(4, 2)
-            X[:], self._recursive = recursive_step(self.obs_model, X, self._recursive, -self.S[S_RPREV:S_RPREV + 2],
-                                                   obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
-        master_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr if tr is not None else self._dummy_truth,
-                    row, t_ns * 1e-9, g, self.guard.safe)
-        dev.command_force(row[self.f_cmd])
+        obs, tr = sense(self, self.device, S_X, -self.S[S_RPREV:S_RPREV + 2])   # input: last tick's -r
+        master_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe)
+        self.device.command_force(row[self.f_cmd])

@@ -10,11 +10,11 @@ from dualtele.config import Experiment
 from dualtele.control.computed_torque import computed_torque
 from dualtele.control.slave import SlaveParams, slave_axis
 from dualtele.devices.interfaces import OBS_F, OBS_Q, OBS_QD, OBS_X, OBS_XD, SlaveRobot
-from dualtele.devices.rr import N_TERMS, pinocchio_terms, rr_terms
+from dualtele.devices.rr import N_TERMS, rr_terms
 from dualtele.devices.sim import arm_terms
-from dualtele.estimation.kalman import initial_state, make_observer, observer_update, recursive_step
+from dualtele.estimation.kalman import initial_state, make_observer, observer_update
 from dualtele.jit import kernel
-from dualtele.nodes.common import index_table, pack_observer, warm_tick, write_sensed
+from dualtele.nodes.common import index_table, pack_observer, sense, warm_tick, write_sensed
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import blend, limit_max, slave_hold_acceleration
 from dualtele.topology import layout
@@ -127,17 +127,8 @@ class SlaveNode:
         warm_tick(self, slave_tick, self.robot, row, True)
 
     def tick(self, t_ns: int, row: np.ndarray, g: float, entered_safe: bool = False) -> None:
-        rob = self.robot
-        obs = rob.observe()
-        tr = rob.truth()
-        if not self.closed:
-            pinocchio_terms(self.arm, obs[OBS_Q:OBS_Q + 2], obs[OBS_QD:OBS_QD + 2], self.T)
-        if self._recursive is not None:
-            X = self.S[S_X:S_X + 8].reshape(4, 2)
-            X[:], self._recursive = recursive_step(self.obs_model, X, self._recursive, self.S[S_UPREV:S_UPREV + 2],
-                                                   obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
+        obs, tr = sense(self, self.robot, S_X, self.S[S_UPREV:S_UPREV + 2])
         hold_now = entered_safe or not self._started
         self._started = True
-        slave_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr if tr is not None else self._dummy_truth,
-                   row, t_ns * 1e-9, g, self.guard.safe, hold_now)
-        rob.command_torque(row[self.tau])
+        slave_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe, hold_now)
+        self.robot.command_torque(row[self.tau])
