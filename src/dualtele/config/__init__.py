@@ -6,8 +6,8 @@ A config is loaded once at start (`load_config`), optionally overridden with dot
 (`dualtele schema --markdown`). The modules: `base` (fields with units, the strict model),
 `profiles` (operator intents), `blocks` (simulation and controllers), `runtime` (transport,
 Rerun, safety), `schemes` (the control scheme, the baselines' parameters), `workspace`
-(whole-config checks), `experiment` (the root, its plain form and hash), `load` (YAML,
-overrides, validation), `markdown` (the field reference).
+(whole-config checks), `network` (channel models), `experiment` (the root, its plain form and
+hash), `load` (YAML, overrides, validation), `markdown` (the field reference).
 """
 
 from dualtele.config.base import ConfigError, Q, Strict, Vec2
@@ -18,6 +18,7 @@ from dualtele.config.experiment import Experiment, base_dir_of, config_hash, dum
 from dualtele.config.load import (build_config, load_config, parse_override, read_yaml, set_dotted,
                                   yaml_load)
 from dualtele.config.markdown import schema_markdown
+from dualtele.config.network import DIRECTIONS, DelayModel, GilbertElliott, Link, Loss, Network, direction_key
 from dualtele.config.profiles import AxisProfiles, Constant, CsvSamples, Profile, Sine, Step, Waypoints
 from dualtele.config.runtime import (ENDPOINT_PROTOCOLS, NodeEndpoints, RerunCfg, Safety, Transport,
                                      endpoint_problem)
@@ -30,5 +31,7 @@ __all__ = [
     "Slave", "Timing", "Experiment", "base_dir_of", "config_hash", "dump_yaml", "to_plain", "build_config",
     "load_config", "parse_override", "read_yaml", "set_dotted", "yaml_load", "schema_markdown", "AxisProfiles",
     "Constant", "CsvSamples", "Profile", "Sine", "Step", "Waypoints", "ENDPOINT_PROTOCOLS", "NodeEndpoints",
-    "RerunCfg", "Safety", "Transport", "endpoint_problem", "SCHEMES", "Schemes", "SlavePD", "TdpaCfg", "WaveCfg", "FieldProblem", "check_workspace", "profile_samples",
+    "RerunCfg", "Safety", "Transport", "endpoint_problem", "SCHEMES", "Schemes", "SlavePD", "TdpaCfg", "WaveCfg",
+    "FieldProblem", "check_workspace", "profile_samples",
+    "DIRECTIONS", "DelayModel", "GilbertElliott", "Link", "Loss", "Network", "direction_key",
 ]

@@ -11,6 +11,7 @@ from pydantic import Field, PrivateAttr, ValidationInfo, model_validator
 
 from dualtele.config.base import Q, Strict
 from dualtele.config.blocks import Delays, Environment, Limits, Master, Output, Slave, Timing
+from dualtele.config.network import Network, check_network
 from dualtele.config.runtime import RerunCfg, Safety, Transport
 from dualtele.config.schemes import SchemeName, Schemes, scheme_field
 from dualtele.config.workspace import check_workspace
@@ -23,6 +24,7 @@ class Experiment(Strict):
     scheme: SchemeName = scheme_field()
     schemes: Schemes = Field(default_factory=Schemes)
     delays: Delays = Field(default_factory=Delays)
+    network: Network = Field(default_factory=Network)
     m1: Master = Field(default_factory=Master)
     m2: Master = Field(default_factory=Master)
     slave: Slave = Field(default_factory=Slave)
@@ -37,6 +39,7 @@ class Experiment(Strict):
     @model_validator(mode="after")
     def _workspace(self, info: ValidationInfo) -> "Experiment":
         check_workspace(self, (info.context or {}).get("base_dir"))   # CSV profiles are relative to the file
+        check_network(self.network, (info.context or {}).get("base_dir"))
         return self
 
     def hash(self) -> str:

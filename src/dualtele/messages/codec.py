@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dualtele.messages.validate import first_beyond
-from dualtele.topology import LIMIT_KINDS, NODES, ROLE, SCHEMES, layout, payload_size
+from dualtele.topology import NODES, ROLE, SCHEMES, layout, payload_size
 
 MAGIC = b"DTEL"
 VERSION = 2
@@ -41,7 +41,6 @@ SIZES = {n: SCHEME_SIZES[(n, "paper")] for n in NODES}       # the paper scheme'
 _SCHEME_OF_KIND = {kind_of(n, sc): sc for n in NODES for sc in SCHEMES}
 _ROLE_KIND = {SENDER_IDS[n]: KINDS[ROLE[n]] for n in NODES}
 _LE = sys.byteorder == "little"
-ABSURD = tuple(f"absurd_{k}" for k in LIMIT_KINDS)
 
 
 class DecodeError(ValueError):

@@ -214,7 +214,7 @@ class BaselineMaster:
         self.ix = _law_tables(lay, name, law, MASTER_ROW,
                               [lay.rx["slave"].signals["x_meas"], lay.rx["slave"].signals["F_e_used"],
                                lay.rx[self.other].signals["x_meas"], lay.rx[self.other].signals["F_h_used"]])
-        self.f_cmd, self.sat_col = lay["F_cmd"], lay["saturated"]
+        self.f_cmd = lay["F_cmd"]
         self.guard = SafetyGuard(cfg.safety, name, ("slave", self.other), self.Ts)
         self._dummy_truth = np.zeros(8)
 
@@ -251,7 +251,7 @@ class BaselineSlave:
         _pack_law(p, Q_LAW, law, cfg, "slave")
         self.P, self.S, self.T = p, np.zeros(N_T), np.zeros(N_TERMS)
         self.ix = _law_tables(lay, "slave", law, SLAVE_ROW, [lay.rx[m].signals[n] for m in ("m1", "m2") for n in SLAVE_RX])
-        self.tau, self.sat_col = lay["tau"], lay["saturated"]
+        self.tau = lay["tau"]
         self.guard = SafetyGuard(cfg.safety, "slave", ("m1", "m2"), self.Ts)
         self._started = False
         self._dummy_truth = np.zeros(8)
