@@ -183,6 +183,30 @@ def test_channels_stay_passive_against_a_hard_environment(paper, scheme):
         assert not run(paper("exp3_hard", f"scheme={other}", *HARD)).metrics["stable"]
 
 
+LOSSY = ["network.all.delay.jitter=0.01", "network.all.loss.p=0.05", "network.all.duplicate=0.01",
+         "network.all.ordering=udp-like"]
+
+
+@pytest.mark.parametrize("scheme", ["wave", "tdpa"])
+def test_channels_stay_passive_over_a_lossy_jittery_network(paper, scheme):
+    """The same hard environment for 60 s over channel models (network/): 10 ms of jitter on
+    the configured delays, 5 % loss, 1 % duplicates, datagram ordering (a late message is
+    overtaken and dropped). A wave sample is used once (a tick without a newer message sees a
+    zero wave) and TDPA's observers compare with the newest input energy received, which only
+    grows, so every channel's balance stays >= 0 (to 1e-9 J, as above) while the impairments
+    really happened."""
+    from dualtele.analysis.energy import channel_balance
+    r = run(paper("exp3_hard", f"scheme={scheme}", *HARD[:1], "timing.duration=60", "output.figures=false", *LOSSY))
+    assert r.metrics["stable"], r.metrics["diverged"]
+    for name, c in r.metrics["channels"].items():
+        assert c["received"] - c["accepted"] > 0.2 * c["received"], name        # lost, duplicated, overtaken
+        assert c["drops"].get("duplicate", 0) > 0 and c["drops"].get("reordered", 0) > 0, name
+    bal = channel_balance(r.data, scheme)
+    for ch, b in bal.items():
+        assert b.min() >= -1e-9, f"{ch}: balance down to {b.min():.3g} J"
+    assert max(float(np.max(np.abs(b))) for b in bal.values()) > 1e-4      # energy did flow
+
+
 def test_direct_diverges_at_the_papers_delays(paper):
     """Experiment 1 (0.4 s on every channel) for 200 s: the direct scheme's oscillation grows
     until the masters' force limit holds it (saturated beyond limits.saturation), while the
