@@ -102,7 +102,9 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
     m = result.metrics
     click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "
-               f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}, max|S| {m['sliding']['max_abs_S']:.3g}")
+               f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}"
+               + (f", max|S| {m['sliding']['max_abs_S']:.3g}" if m['sliding']['max_abs_S'] is not None else "")
+               + ("" if cfg.scheme == "paper" else f" ({cfg.scheme} scheme)"))
     if not m["stable"]:
         click.echo(f"  diverged: {m.get('diverged')}", err=True)
 
@@ -110,7 +112,9 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
 @cli.command()
 @click.option("--markdown", is_flag=True, help="print the field reference as Markdown (docs/config.md)")
 @click.option("--outputs", is_flag=True, help="print the recorded columns of each node as Markdown (docs/outputs.md)")
-def schema(markdown: bool, outputs: bool) -> None:
+@click.option("--scheme", type=click.Choice(("paper", "direct", "wave", "tdpa")), default="paper", show_default=True,
+              help="with --outputs: the columns under this control scheme (docs/schemes.md)")
+def schema(markdown: bool, outputs: bool, scheme: str) -> None:
     """Print the configuration schema (JSON schema, or the Markdown field reference), or the
     nodes' recorded columns (from the signal declaration)."""
     import json
@@ -118,7 +122,7 @@ def schema(markdown: bool, outputs: bool) -> None:
     from dualtele.config import schema_markdown
     if outputs:
         from dualtele.topology import outputs_markdown
-        click.echo(outputs_markdown())
+        click.echo(outputs_markdown(scheme))
     elif markdown:
         click.echo(schema_markdown())
     else:

@@ -22,11 +22,13 @@ from dualtele.transport.inbox import Inbox
 
 def make_inbox(cfg, node: str, blocks: dict | None = None, measure_only: bool = False) -> Inbox:
     """The node's inbox: per incoming channel its model (`network`, else the constant delay of
-    `delays`), the magnitude limits and the admission rule of `cfg.safety`; `blocks` (peer ->
-    view of the node's vector) to write into. `measure_only` (netem mode: the kernel impairs
-    the links): the shim adds nothing and only draws the model's delays to compare with."""
+    `delays`), the magnitude limits and the admission rule of `cfg.safety` for `cfg.scheme`'s
+    messages; `blocks` (peer -> view of the node's vector) to write into. `measure_only` (netem
+    mode: the kernel impairs the links): the shim adds nothing and only draws the model's
+    delays to compare with."""
     return Inbox(node, {p: link_model(cfg, p, node, measure_only) for p in peers(node)},
-                 limit_vectors(cfg.safety), blocks, rule_from_config(cfg), with_error=not measure_only)
+                 limit_vectors(cfg.safety, cfg.scheme), blocks, rule_from_config(cfg), with_error=not measure_only,
+                 scheme=cfg.scheme)
 
 
 class NodeLoop:
@@ -38,14 +40,14 @@ class NodeLoop:
     def __init__(self, cfg, core, device, publish, record=None, observers=(), measure_only: bool = False):
         self.node = node = core.name
         self.core, self.device, self.guard = core, device, core.guard
-        self.layout = lay = layout(node)
-        self.columns = Columns.of(node)
+        self.layout = lay = layout(node, cfg.scheme)
+        self.columns = Columns.of(node, cfg.scheme)
         self.row = np.zeros(len(lay))                    # the node's signal vector
         blocks = {p: self.row[lay.rx[p].seq:lay.rx[p].payload.stop] for p in peers(node)}
         self.inbox = make_inbox(cfg, node, blocks, measure_only)
         self.links = self.inbox.links
         self.publish = publish
-        self.encode = Encoder(node)
+        self.encode = Encoder(node, cfg.scheme)
         self.sent = lay.sent
         self.sat = lay["saturated"]
         self.record = record

@@ -23,12 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dualtele.messages.codec import HEADER, KINDS, MAGIC, SENDER_IDS, VERSION, DecodeError, decode
+from dualtele.messages.codec import HEADER, MAGIC, SENDER_IDS, VERSION, DecodeError, decode, kind_of
 from dualtele.messages.admission import NO_RULE
 from dualtele.messages.validate import ADMITTED, CHECK, N_STATE, S_RELEASE, S_SEQ, S_STAMP, VERDICTS
 from dualtele.network.hist import G_LAST_REL, new_arrays, record_delivered, record_release
 from dualtele.network.model import LinkModel
-from dualtele.topology import ROLE, payload_size
+from dualtele.topology import payload_size
 from dualtele.transport.delay import Shim, as_model
 
 STAMP_WINDOW_NS = 86_400 * 10**9   # a send stamp more than a day from its release is garbage
@@ -78,18 +78,21 @@ class Inbox:
     (messages/validate.py), or None for the codec's finiteness check alone; `rule`: the
     admission rule (messages/admission.py), or None for none; `peer_models`: per peer its
     link model (network/model.py) or a constant delay [ns]; `with_error`: record each
-    message's error against the model's delay (False in netem mode, where the kernel draws)."""
+    message's error against the model's delay (False in netem mode, where the kernel draws);
+    `scheme`: the control scheme, whose messages the peers send (topology.py)."""
 
     def __init__(self, node: str, peer_models: dict[str, LinkModel | int], limits: dict | None = None,
-                 blocks: dict[str, np.ndarray] | None = None, rule=None, with_error: bool = True):
+                 blocks: dict[str, np.ndarray] | None = None, rule=None, with_error: bool = True,
+                 scheme: str = "paper"):
         self.node = node
         self.limits = limits
+        self.scheme = scheme
         self.rule = rule.params() if rule is not None else NO_RULE
         self.channels = {}
         self.with_error = with_error
         for p, d in peer_models.items():
-            n = payload_size(p)
-            prefix = np.frombuffer(HEADER.pack(MAGIC, VERSION, KINDS[ROLE[p]], SENDER_IDS[p], 0, 0, 0)[:8], np.uint8)
+            n = payload_size(p, scheme)
+            prefix = np.frombuffer(HEADER.pack(MAGIC, VERSION, kind_of(p, scheme), SENDER_IDS[p], 0, 0, 0)[:8], np.uint8)
             self.channels[p] = PeerChannel(p, Shim(as_model(d)), blocks[p] if blocks else np.zeros(1 + n), prefix,
                                            limits[p] if limits else np.full(n, np.inf))
         self._chans = tuple(self.channels.values())
@@ -140,7 +143,7 @@ class Inbox:
             ch.drops[VERDICTS[code]] += 1
         else:                                     # the codec names what is wrong
             try:
-                decode(payload, self.limits, ch.peer)
+                decode(payload, self.limits, ch.peer, self.scheme)
                 reason = "invalid"                # (not reached: admit and the codec check alike)
             except DecodeError as e:
                 reason = e.reason
