@@ -224,3 +224,34 @@ def _listening(proc) -> list:
         return [c.laddr for c in proc.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN]
     except (psutil.NoSuchProcess, psutil.AccessDenied):
         return []
+
+
+def test_delay_view_holds_the_channel_models_delays():
+    """The delay view's fixed range comes from the channel models too: a jittery link's
+    delays (wifi.yaml: 30 ms + pareto-normal jitter; the same with a 0.3 s base and 50 ms
+    normal jitter, far beyond its `delays`) and a drifting trace's (intercontinental.yaml, a
+    CSV trace up to ~105 ms) stay in view. The delays are measured
+    as the node's Rerun logger derives them, from the received sequence numbers of a short
+    lock-step run; at least 99 % of the ticks lie in range (a lost message's age grows past a
+    jitter tail, and the view clips those on purpose)."""
+    from dualtele.config import load_config
+    from dualtele.runtime.lockstep import run
+    from dualtele.topology import peers
+    root = Path(__file__).resolve().parents[1] / "configs" / "network"
+    cases = (("wifi.yaml", ["timing.duration=6"]),                          # 30 ms + jitter
+             ("wifi.yaml", ["timing.duration=6", "network.all.delay.base=0.3", "network.all.delay.jitter=0.05",
+                            "network.all.delay.distribution=normal"]),  # far beyond `delays`
+             ("intercontinental.yaml", ["timing.duration=60"]))
+    for name, over in cases:
+        cfg = load_config(root / name, over + ["output.figures=false"])
+        lo, hi = delay_range(cfg)
+        res = run(cfg)
+        for n in NODES:
+            d = res.data[n]
+            for p in peers(n):
+                seq = np.asarray(d[f"rx_{p}_seq"])
+                age = (np.asarray(d["t"]) - (seq - 1.0) * cfg.timing.Ts)[seq > 0]
+                inside = np.mean((age >= lo) & (age <= hi))
+                assert inside >= 0.99, (name, n, p, inside, float(age.max()), hi)
+        plain = cfg.model_copy(update={"network": type(cfg.network)()})      # `delays` alone
+        assert hi > delay_range(plain)[1], name           # the models' delays widened the view

@@ -153,10 +153,37 @@ def labelled_range(lo: float, hi: float, pad: float = 0.05, edge: float = 0.06) 
 
 
 def delay_range(cfg) -> tuple[float, float]:
-    """Fixed y range of the delay view: from 0 to above the largest configured delay, with room
-    for what the transport and the tick add in the three-process runtime."""
-    d = max(cfg.delays.d1, cfg.delays.d2, cfg.delays.d3)
+    """Fixed y range of the delay view: from 0 to above the largest delay the channels are
+    configured to have (`delays`, or a `network:` link's base or profile plus its jitter), with
+    room for what the transport and the tick add in the three-process runtime."""
+    from dualtele.config import DIRECTIONS
+    d = max(configured_top(cfg, s, r) for s, r in DIRECTIONS)
     return 0.0, labelled_range(0.0, d + max(0.05, 5 * cfg.timing.Ts), pad=0.0)[1]
+
+
+def configured_top(cfg, sender: str, receiver: str) -> float:
+    """The largest one-way delay [s] a direction's model asks for, but for the tails: the
+    highest point of its base or profile, raised to its floor, plus its jitter's scale (a
+    uniform's half-width, three of a normal's or a pareto-normal's). Rarer, longer delays and a
+    lost message's growing age leave the view at its top."""
+    from dualtele.topology import channel
+    lk, _ = cfg.network.link(sender, receiver)
+    base = getattr(cfg.delays, channel(sender, receiver).name)
+    if lk is None:
+        return base
+    dm = lk.delay
+    top = base if dm.base is None else dm.base
+    p = dm.profile
+    if p is not None and p.kind == "sine":
+        top = p.offset + abs(p.amplitude)
+    elif p is not None and p.kind == "waypoints":
+        top = max(v for _, v in p.points)
+    elif p is not None:
+        from dualtele.config import base_dir_of
+        from dualtele.devices.profiles import read_csv_samples
+        top = float(np.max(read_csv_samples(p, base_dir_of(cfg))[1]))
+    spread = dm.jitter * (1.0 if dm.distribution == "uniform" else 3.0)
+    return max(top, dm.floor) + spread
 
 
 def fitted_ranges(run_dir: Path) -> dict[str, tuple[float, float]]:
