@@ -43,7 +43,8 @@ class PointTask:
         from dualtele.config import build_config, set_dotted
         data = copy.deepcopy(self.base)
         for a, v in zip(self.axes, self.values):
-            set_dotted(data, a.key, v)
+            for k in a.keys:
+                set_dotted(data, k, v)
         where = ", ".join(f"{a.label}={format_value(v)}" for a, v in zip(self.axes, self.values))
         cfg = build_config(data, f"{self.source} [{where}]", self.base_dir)
         cfg._base_dir = self.base_dir
@@ -99,6 +100,8 @@ class PointJob:
 
 
 def analytic_columns(cfg) -> dict:
+    if cfg.scheme != "paper":       # the analyses model the paper's law: a baseline scheme's point has none
+        return dict.fromkeys(ANALYTIC_COLUMNS)
     from dualtele.analysis import passivity, stability
     from dualtele.analysis.hybrid import params_from_config
     from dualtele.analysis.sampled_spectrum import analyse_sampled

@@ -47,7 +47,8 @@ class RunWriter:
         self.close_series()
         if self.cfg.output.figures:
             from dualtele.io.figures import write_figures
-            write_figures(data, self.out / "figures", f"{self.cfg.name}: alpha = {self.cfg.alpha}, "
+            scheme = "" if self.cfg.scheme == "paper" else f" ({self.cfg.scheme} scheme)"
+            write_figures(data, self.out / "figures", f"{self.cfg.name}{scheme}: alpha = {self.cfg.alpha}, "
                           f"d = ({self.cfg.delays.d1}, {self.cfg.delays.d2}, {self.cfg.delays.d3}) s")
             from dualtele.io.channel_figure import write_network_figure
             write_network_figure(metrics.get("channels", {}), self.out / "figures" / "network.png",

@@ -183,7 +183,7 @@ class NodeProcess:
             del devs, nodes
             row_s = cfg.timing.Ts * cfg.output.decimate         # rows reach the file every FLUSH_S of the run
             try:
-                self.recorder = Recorder(Columns.of(node), 0, self.out / f"{node}.csv", keep=False, row_s=row_s,
+                self.recorder = Recorder(Columns.of(node, cfg.scheme), 0, self.out / f"{node}.csv", keep=False, row_s=row_s,
                                          chunk_rows=max(1, int(round(FLUSH_S / row_s))))
             except RecordError as e:
                 raise OutputError(str(e)) from None
