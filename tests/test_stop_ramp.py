@@ -50,8 +50,9 @@ def cmd_norm(lp, rows, node):
     return np.linalg.norm(rows[:, lp.layout.index[CMD[node]]], axis=1)
 
 
-@pytest.mark.parametrize("over", [[], ["safety.stop_ramp=0.2", "output.decimate=3"], ["safety.stop_ramp=0"]],
-                         ids=["default", "0.2s-decimated", "zero"])
+@pytest.mark.parametrize("over", [[], ["safety.stop_ramp=0.2", "output.decimate=3"], ["safety.stop_ramp=0"],
+                                  ["scheme=direct"], ["scheme=wave"], ["scheme=tdpa"]],
+                         ids=["default", "0.2s-decimated", "zero", "direct", "wave", "tdpa"])
 def test_stop_ramps_every_command_to_zero(over):
     cfg = load_config(SMOKE, over)
     rows, loops, stop_k = drive(cfg, 2.0)

@@ -30,8 +30,8 @@ from dualtele.devices.rr import N_TERMS, rr_terms
 from dualtele.devices.sim import arm_terms
 from dualtele.estimation.kalman import initial_state, make_observer, observer_update
 from dualtele.jit import kernel
-from dualtele.nodes.common import (MASTER_TAIL, index_table, pack_observer, sense, warm_tick, write_master_tail,
-                                   write_sensed)
+from dualtele.nodes.common import (MASTER_TAIL, index_table, pack_observer, sense, stop_fade, warm_tick,
+                                   write_master_tail, write_sensed)
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import blend, limit_max, slave_hold_acceleration
 from dualtele.topology import layout
@@ -224,7 +224,7 @@ class BaselineMaster:
     def tick(self, t_ns: int, row: np.ndarray, g: float, entered_safe: bool = False) -> None:
         obs, tr = sense(self, self.device, S_X, self.S[S_UPREV:S_UPREV + 2])
         self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe)
-        self.device.command_force(row[self.f_cmd])
+        self.device.command_force(stop_fade(self.guard, row, self.f_cmd))
 
 
 class BaselineSlave:
@@ -265,4 +265,4 @@ class BaselineSlave:
         self._started = True
         self.law.tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe,
                       hold_now)
-        self.robot.command_torque(row[self.tau])
+        self.robot.command_torque(stop_fade(self.guard, row, self.tau))
