@@ -1,6 +1,7 @@
 """What the nodes share: index tables into the signal vector, observer packing, the warm-up,
-reading a device before a tick, and the compiled writes of what a device sensed and of a
-master's reference, desired position, command and flags into the vector."""
+reading a device before a tick, a stop ramp's fade of the command, and the compiled writes of
+what a device sensed and of a master's reference, desired position, command and flags into
+the vector."""
 
 from __future__ import annotations
 
@@ -42,6 +43,14 @@ def sense(node, device, x_at: int, u: np.ndarray):
         X[:], node._recursive = recursive_step(node.obs_model, X, node._recursive, u,
                                                obs[OBS_X:OBS_X + 2], obs[OBS_XD:OBS_XD + 2])
     return obs, (tr if tr is not None else node._dummy_truth)
+
+
+def stop_fade(guard, row: np.ndarray, cmd) -> np.ndarray:
+    """The command at `cmd` in the vector, scaled in place by a stop ramp's factor (1 until a
+    stop, then down to 0: safety/guard.py), so the device gets and the record keeps the same."""
+    if guard.fade < 1.0:
+        row[cmd] *= guard.fade
+    return row[cmd]
 
 
 def warm_tick(node, tick, device, row: np.ndarray, *extra) -> None:

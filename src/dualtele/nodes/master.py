@@ -19,8 +19,8 @@ from dualtele.devices.sim import arm_terms
 from dualtele.estimation.differentiator import D_A, N_DIFF, diff_update, lowpass_coefficient
 from dualtele.estimation.kalman import initial_state, make_observer, observer_update
 from dualtele.jit import kernel
-from dualtele.nodes.common import (MASTER_TAIL, index_table, pack_observer, sense, warm_tick, write_master_tail,
-                                   write_sensed)
+from dualtele.nodes.common import (MASTER_TAIL, index_table, pack_observer, sense, stop_fade, warm_tick,
+                                   write_master_tail, write_sensed)
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import limit_norm, master_safe_force
 from dualtele.topology import layout
@@ -123,4 +123,4 @@ class MasterNode:
         law's weight; `entered_safe` is the slave's cue to hold (a master holds nothing)."""
         obs, tr = sense(self, self.device, S_X, -self.S[S_RPREV:S_RPREV + 2])   # input: last tick's -r
         master_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe)
-        self.device.command_force(row[self.f_cmd])
+        self.device.command_force(stop_fade(self.guard, row, self.f_cmd))

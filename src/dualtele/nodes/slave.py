@@ -14,7 +14,7 @@ from dualtele.devices.rr import N_TERMS, rr_terms
 from dualtele.devices.sim import arm_terms
 from dualtele.estimation.kalman import initial_state, make_observer, observer_update
 from dualtele.jit import kernel
-from dualtele.nodes.common import index_table, pack_observer, sense, warm_tick, write_sensed
+from dualtele.nodes.common import index_table, pack_observer, sense, stop_fade, warm_tick, write_sensed
 from dualtele.safety import SafetyGuard
 from dualtele.safety.laws import blend, limit_max, slave_hold_acceleration
 from dualtele.topology import layout
@@ -130,4 +130,4 @@ class SlaveNode:
         hold_now = entered_safe or not self._started
         self._started = True
         slave_tick(self.P, self.S, self.coef, self.T, self.ix, obs, tr, row, t_ns * 1e-9, g, self.guard.safe, hold_now)
-        self.robot.command_torque(row[self.tau])
+        self.robot.command_torque(stop_fade(self.guard, row, self.tau))
