@@ -58,10 +58,21 @@ def _unmodelled(cfg) -> str | None:
     for where, ob in (("m1", cfg.m1.observer), ("m2", cfg.m2.observer), ("slave", cfg.slave.observer)):
         if ob.gain != "steady":
             return f"{where}.observer.gain: {ob.gain} (filterpy per tick)"
-    for name, field in type(cfg).model_fields.items():
-        if name not in MODELLED and getattr(cfg, name) != field.get_default(call_default_factory=True):
+    for name, default in _defaults(type(cfg)).items():
+        if getattr(cfg, name) != default:
             return f"{name}: not at its default (the batch models constant delays and the paper's scheme)"
     return None
+
+
+_DEFAULTS: dict = {}
+
+
+def _defaults(schema) -> dict:
+    """The schema's defaults of the blocks the batch does not model (built once per schema)."""
+    if schema not in _DEFAULTS:
+        _DEFAULTS[schema] = {name: field.get_default(call_default_factory=True)
+                             for name, field in schema.model_fields.items() if name not in MODELLED}
+    return _DEFAULTS[schema]
 
 
 def unsupported_built(nodes, devs) -> str | None:

@@ -11,6 +11,7 @@ closed-form terms (devices/rr.py) where they reproduce Pinocchio, else Pinocchio
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ NOISE_BLOCK = 4096          # sensor-noise rows drawn at a time
 def arm_terms(arm_cfg) -> tuple[ArmModel, np.ndarray | None]:
     """The Pinocchio model of an arm and its closed-form coefficients (None: use Pinocchio),
     as the config's `dynamics` asks."""
-    arm = ArmModel(arm_cfg)
+    arm = arm_model(arm_cfg)
     if arm_cfg.dynamics != "auto":
         return arm, None
     c = _derived(arm_cfg, arm)
@@ -36,6 +37,17 @@ def arm_terms(arm_cfg) -> tuple[ArmModel, np.ndarray | None]:
 
 
 _DERIVED: dict = {}
+_MODELS = threading.local()
+
+
+def arm_model(arm_cfg) -> ArmModel:
+    """The Pinocchio model of an arm configuration, built once per thread (an ArmModel is
+    frozen parameters and one scratch `pin.Data`, which a thread's sequential calls may share
+    but two threads must not)."""
+    models = _MODELS.__dict__.setdefault("by_cfg", {})
+    if arm_cfg not in models:
+        models[arm_cfg] = ArmModel(arm_cfg)
+    return models[arm_cfg]
 
 
 def _derived(arm_cfg, arm: ArmModel) -> np.ndarray | None:
@@ -64,8 +76,11 @@ class _SimArm:
         self.cmd = np.zeros(2)
         self.obs = np.zeros(N_OBS)
         self.tr = np.zeros(N_TRUTH)
-        self._noise = np.zeros((NOISE_BLOCK, 6))
-        self._j = NOISE_BLOCK
+        # blocks of at most the rows a run uses (the init reading and one per tick): the same
+        # numbers as larger blocks, the generator filling them in order
+        self._block = min(NOISE_BLOCK, timing.n_ticks + 2)
+        self._noise = np.zeros((1, 6))
+        self._j = 1
         self.k = 0
         self.rest = self.exo = np.zeros((1, 2))
         plant.sense(self.dp, self.st, self.tm, self._draw(), self.obs, self.tr)
@@ -80,8 +95,8 @@ class _SimArm:
     def _draw(self) -> np.ndarray:
         if not self.noisy:
             return self._noise[0]                 # zeros
-        if self._j == NOISE_BLOCK:
-            self._noise = self.rng.standard_normal((NOISE_BLOCK, 6))
+        if self._j == len(self._noise):
+            self._noise = self.rng.standard_normal((self._block, 6))
             self._j = 0
         row = self._noise[self._j]
         self._j += 1
