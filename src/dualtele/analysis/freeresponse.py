@@ -32,6 +32,7 @@ a run is stable).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -120,21 +121,19 @@ def _ar1_inflation(r: np.ndarray) -> float:
 
 
 def fit_growth(t: np.ndarray, y: np.ndarray, t_start: float, window: float) -> dict | None:
-    """Slope of log(windowed RMS of y) from ``t_start`` on, with its confidence interval."""
-    from scipy.stats import t as student
+    """Slope of log(windowed RMS of y) from ``t_start`` on, with its confidence interval
+    (``t`` ascending: a run's time column)."""
     keep = (t >= t_start) & np.isfinite(y)
     t, y = t[keep], y[keep]
     if len(t) < 2:
         return None
     n = int((t[-1] - t[0]) // window)
     tc, ly = [], []
-    for i in range(n):
-        sel = (t >= t[0] + i * window) & (t < t[0] + (i + 1) * window)
-        if np.any(sel):
-            rms = float(np.sqrt(np.mean(y[sel] ** 2)))
-            if rms > 0:
-                tc.append(t[0] + (i + 0.5) * window)
-                ly.append(math.log(rms))
+    i_n = np.arange(n)
+    for i, rms in zip(i_n.tolist(), _window_rms(t, y, t[0] + i_n * window, t[0] + (i_n + 1) * window)):
+        if rms is not None and rms > 0:
+            tc.append(t[0] + (i + 0.5) * window)
+            ly.append(math.log(rms))
     if len(tc) < MIN_WINDOWS:
         return None
     tc, ly = np.array(tc), np.array(ly)
@@ -146,20 +145,29 @@ def fit_growth(t: np.ndarray, y: np.ndarray, t_start: float, window: float) -> d
     half = len(tc) // 2
     s1 = float(np.polyfit(tc[:half], ly[:half], 1)[0]) if half >= 3 else coef[1]
     s2 = float(np.polyfit(tc[half:], ly[half:], 1)[0]) if len(tc) - half >= 3 else coef[1]
-    hw = float(student.ppf(0.5 + CONFIDENCE / 2, dof)) * se + abs(s1 - s2) / 2
+    hw = _t_quantile(dof) * se + abs(s1 - s2) / 2
     g = float(coef[1])
     return {"rate": g, "lo": g - hw, "hi": g + hw, "windows": len(tc), "from": float(tc[0] - window / 2),
             "to": float(tc[-1] + window / 2), "change": float(ly[-1] - ly[0])}
 
 
+@functools.lru_cache(maxsize=256)
+def _t_quantile(dof: int) -> float:
+    from scipy.stats import t as student
+    return float(student.ppf(0.5 + CONFIDENCE / 2, dof))
+
+
+def _window_rms(t: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list:
+    """RMS of y over each window lo[i] <= t < hi[i] (None: no sample in it), ``t`` ascending:
+    each window is the slice between its edges' sorted positions."""
+    a, b = np.searchsorted(t, lo, "left"), np.searchsorted(t, hi, "left")
+    return [float(np.sqrt(np.mean(y[i:j] ** 2))) if j > i else None for i, j in zip(a.tolist(), b.tolist())]
+
+
 def _floor_time(t, y, t0: float, window: float) -> float | None:
     """Start of the first window after t0 whose RMS is below DECAY_FLOOR of the largest."""
     edges = np.arange(t0, t[-1] if len(t) else t0, window)
-    rms = []
-    for a in edges:
-        sel = (t >= a) & (t < a + window)
-        rms.append(float(np.sqrt(np.mean(y[sel] ** 2))) if np.any(sel) else np.nan)
-    rms = np.array(rms)
+    rms = np.array([np.nan if r is None else r for r in _window_rms(t, y, edges, edges + window)])
     if not np.any(rms > 0):
         return None
     low = np.nonzero(rms < DECAY_FLOOR * np.nanmax(rms))[0]

@@ -14,7 +14,6 @@ distributed backends call in their workers).
 
 from __future__ import annotations
 
-import copy
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -41,14 +40,27 @@ class PointTask:
 
     def config(self):
         from dualtele.config import build_config, set_dotted
-        data = copy.deepcopy(self.base)
+        data = dict(self.base)
         for a, v in zip(self.axes, self.values):
             for k in a.keys:
+                _own_path(data, k)
                 set_dotted(data, k, v)
         where = ", ".join(f"{a.label}={format_value(v)}" for a, v in zip(self.axes, self.values))
         cfg = build_config(data, f"{self.source} [{where}]", self.base_dir)
         cfg._base_dir = self.base_dir
         return cfg
+
+
+def _own_path(data: dict, key: str) -> None:
+    """Copy the blocks on the dotted `key`'s path in `data` (a shallow copy of the sweep's base),
+    so that setting the key leaves the base as it is; the rest stays shared (validation reads
+    it, nothing writes it)."""
+    node = data
+    for p in key.split(".")[:-1]:
+        nxt = node.get(p)
+        if not isinstance(nxt, dict):
+            return
+        node[p] = node = dict(nxt)
 
 
 class PointJob:

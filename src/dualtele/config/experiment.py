@@ -35,6 +35,7 @@ class Experiment(Strict):
     rerun: RerunCfg = Field(default_factory=RerunCfg)
     safety: Safety = Field(default_factory=Safety)
     _base_dir: Path | None = PrivateAttr(None)
+    _hash: str | None = PrivateAttr(None)         # the model is frozen: its hash, once computed
 
     @model_validator(mode="after")
     def _workspace(self, info: ValidationInfo) -> "Experiment":
@@ -43,7 +44,14 @@ class Experiment(Strict):
         return self
 
     def hash(self) -> str:
-        return config_hash(self)
+        if self._hash is None:
+            self._hash = config_hash(self)
+        return self._hash
+
+    def model_copy(self, *, update=None, deep: bool = False) -> "Experiment":
+        out = super().model_copy(update=update, deep=deep)
+        out._hash = None                          # an update changes the fields
+        return out
 
 
 def base_dir_of(cfg: Experiment) -> Path | None:
