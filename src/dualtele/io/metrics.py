@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualtele.io.timeseries import vec
+from dualtele.io.timeseries import AXES, vec
 
 OBJECTIVES = {
     #  name : (node, actual, desired)
@@ -30,39 +30,43 @@ OBJECTIVES = {
 
 
 def error_stats(actual: np.ndarray, desired: np.ndarray) -> dict:
-    if len(actual) == 0:
+    """Stats of the error's Euclidean norm between two (n, 2) signals."""
+    return _stats_xy(actual[:, 0], actual[:, 1], desired[:, 0], desired[:, 1])
+
+
+def _stats_xy(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> dict:
+    # per axis, the operations (and so the bits) of np.linalg.norm(axis=1) and np.ptp(axis=0)
+    if len(ax) == 0:
         return {"rms": None, "nrmse": None, "max": None}
-    err = np.linalg.norm(actual - desired, axis=1)
+    ex, ey = ax - dx, ay - dy
+    err = np.sqrt(ex * ex + ey * ey)
     rms = float(np.sqrt(np.mean(err ** 2)))
-    span = float(np.max(np.ptp(desired, axis=0)))
+    span = float(np.maximum(np.max(dx) - np.min(dx), np.max(dy) - np.min(dy)))
     return {"rms": rms, "nrmse": (rms / span) if span > 0 else None, "max": float(err.max())}
 
 
 def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, config_hash: str,
                     diverged: str | None = None, max_saturation: float = 1.0) -> dict:
-    def window(node: str) -> np.ndarray:
-        return data[node]["t"] >= warmup
+    win = {n: data[n]["t"] >= warmup for n in data}
+
+    def stats(node: str, act: str, des: str) -> tuple[dict, bool]:
+        c, w = data[node], win[node]
+        xy = [c[f"{name}_{ax}"][w] for name in (act, des) for ax in AXES]
+        return _stats_xy(*xy), all(bool(np.isfinite(v).all()) for v in xy)
 
     objectives = {}
     finite = True
     for name, (node, act, des) in OBJECTIVES.items():
-        w = window(node)
-        a, d = vec(data[node], act)[w], vec(data[node], des)[w]
-        finite &= bool(np.isfinite(a).all() and np.isfinite(d).all())
-        objectives[name] = error_stats(a, d)
+        objectives[name], ok = stats(node, act, des)
+        finite &= ok
     observer = {}
-    for m in ("m1", "m2"):
-        w = window(m)
-        observer[m] = {k: v for k, v in error_stats(vec(data[m], "F_h")[w], vec(data[m], "F_h_hat")[w]).items()
-                       if k in ("rms", "nrmse")}
-    ws = window("slave")
-    observer["slave"] = {k: v for k, v in error_stats(vec(data["slave"], "F_e")[ws],
-                                                        vec(data["slave"], "F_e_hat")[ws]).items()
-                         if k in ("rms", "nrmse")}
+    for node, act in (("m1", "F_h"), ("m2", "F_h"), ("slave", "F_e")):
+        observer[node] = {k: v for k, v in stats(node, act, f"{act}_hat")[0].items() if k in ("rms", "nrmse")}
+    ws = win["slave"]
     sliding = "S_x" in data["slave"]                 # the paper's scheme only (docs/schemes.md)
     S = vec(data["slave"], "S") if sliding else np.zeros((0, 2))
     max_S = float(np.max(np.abs(S))) if len(S) else 0.0
-    saturation = {n: float(np.mean(data[n]["saturated"][window(n)])) if window(n).any() else 0.0 for n in data}
+    saturation = {n: float(np.mean(data[n]["saturated"][win[n]])) if win[n].any() else 0.0 for n in data}
     worst = max(saturation, key=saturation.get)
     if diverged is None and saturation[worst] > max_saturation:
         diverged = (f"{worst}: command saturated in {100 * saturation[worst]:.0f}% of ticks after warm-up "
