@@ -123,14 +123,13 @@ def bench_replay(duration: float = 5.0, Ts: float = 0.001,
             c = time.thread_time() - c0          # the calling thread: on_row only
             lg.close()                            # a threaded sender may still have blocks queued
             w, p = time.perf_counter() - w0, time.process_time() - p0
-            per = np.concatenate([np.asarray(lg.cost_ns[n], dtype=float) for n in NODES]) / 1e3
+            per = lg.cost[NODES[0]].merged([lg.cost[n] for n in NODES[1:]]).stats_us()
             sizes = {n: (Path(tmp) / variant / f"{n}.rrd").stat().st_size for n in NODES}
             out["variants"][variant] = {
                 "series": {n: len(lg.logs[n].series) for n in NODES},
                 "wall_us_per_tick": w / ticks * 1e6, "thread_cpu_us_per_tick": c / ticks * 1e6,
                 "process_cpu_us_per_tick": p / ticks * 1e6,
-                "on_row_us": {"p50": float(np.percentile(per, 50)), "p99": float(np.percentile(per, 99)),
-                              "max": float(per.max())},
+                "on_row_us": {k: per[k] for k in ("p50", "p99", "max")},
                 "file_bytes": sizes, "bytes_per_second_of_run": sum(sizes.values()) / duration}
     return out
 

@@ -190,7 +190,7 @@ def pack(cfgs, columns=None) -> Packed:
             n_noise += len(z)
             noises.append(z)
         guard = nd[0].guard
-        ir[r] = [n_ticks, ts_ns, dec, guard.watch.gap_ns, int(round(cfg.safety.lost_hold * 1e9)),
+        ir[r] = [n_ticks, ts_ns, dec, guard.watch.gap_ns, guard.hold_ns,
                  cfg.safety.on_stale == "stop", int(dl[r].max()) + 1]
         sel = [list(layout(n).names) if columns[r] is None else list(columns[r][n]) for n in NODES]
         names.append(sel)

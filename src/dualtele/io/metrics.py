@@ -29,11 +29,6 @@ OBJECTIVES = {
 }
 
 
-def error_stats(actual: np.ndarray, desired: np.ndarray) -> dict:
-    """Stats of the error's Euclidean norm between two (n, 2) signals."""
-    return _stats_xy(actual[:, 0], actual[:, 1], desired[:, 0], desired[:, 1])
-
-
 def _stats_xy(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> dict:
     # per axis, the operations (and so the bits) of np.linalg.norm(axis=1) and np.ptp(axis=0)
     if len(ax) == 0:

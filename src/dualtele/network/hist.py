@@ -26,7 +26,6 @@ NB = 2 * HALF
 # the histograms of a channel
 H_DELAY, H_DELAY_ERR, H_DELIVERED, H_DELIVERED_ERR, H_RELEASED, H_CONFIGURED = range(6)
 N_HIST = 6
-HIST_NAMES = ("delay", "delay_error", "delivered", "delivered_error", "released", "configured")
 # A: per histogram count, sum, min, max [ns]
 A_N, A_SUM, A_MIN, A_MAX = range(4)
 # G: gap records

@@ -28,6 +28,7 @@ from dualtele.safety.watchdog import LOST, OK, STALE, Watchdog
 class SafetyGuard:
     def __init__(self, s: Safety, node: str, peers, Ts: float):
         self.cfg = s
+        self.hold_ns = int(round(s.lost_hold * 1e9))      # how long a lost (or stopping-stale) peer is held
         self.node = node
         self.watch = Watchdog(peers, s.stale_gap)
         self.engage = Engagement(s.ramp_in, s.ramp_out, Ts)
@@ -108,14 +109,13 @@ class SafetyGuard:
         """Why the run should stop now (None: keep going, or already stopping)."""
         if self.stopping is not None:
             return None
-        hold = int(round(self.cfg.lost_hold * 1e9))
-        if self._lost_since is not None and t_ns - self._lost_since >= hold:
+        if self._lost_since is not None and t_ns - self._lost_since >= self.hold_ns:
             peers = sorted((p for p in self.watch.peers if self.watch.status[p] == LOST),
                            key=lambda p: p != (self.first_lost or ("",))[0])     # the first lost first
             return (f"lost peer {', '.join(peers)} (liveliness token dropped at t = "
                     f"{self._lost_since * 1e-9:.3f} s); held safe, stopped")
         if (self.cfg.on_stale == "stop" and self._stale_since is not None
-                and t_ns - self._stale_since >= hold):
+                and t_ns - self._stale_since >= self.hold_ns):
             peers = [p for p in self.watch.peers if self.watch.status[p] == STALE]
             return (f"lost peer {', '.join(peers)} (no data for {self.cfg.stale_gap:g} s at t = "
                     f"{self._stale_since * 1e-9:.3f} s; safety.on_stale = stop)")

@@ -248,8 +248,3 @@ def _fix_ids(node, path: str = "") -> None:
             _fix_ids(sub, f"{key}[{i}]")
 
 
-def save_blueprint(cfg, lockstep: bool, path: Path, ranges=None) -> Path:
-    """Write the blueprint as a Rerun blueprint file (.rbl) of the application `dualtele`."""
-    from dualtele.viz.rerun_log import APP_ID
-    blueprint(cfg, lockstep, ranges).save(APP_ID, str(path))
-    return Path(path)

@@ -80,7 +80,7 @@ class RerunLogger:
         self._spawned = False
         self._closed = False
         self.send_s = 0.0        # time spent in on_row and close (for the benchmarks)
-        self.cost_ns: dict[str, list[int]] = {}     # node -> duration of each on_row call
+        self.cost: dict[str, CallCost] = {}          # node -> what its on_row calls took (bounded)
         self.close_s: dict[str, float] = {}
 
     def _stream(self, node: str):
@@ -118,7 +118,7 @@ class RerunLogger:
                   if logs_period(self.lockstep) or not s.path.endswith("/timing/period")]
         per_send = len(series) if cls is ThreadedNodeLog else self.rc.per_send     # a thread sends a block at once
         self.logs[node] = cls(rec, node, columns, series, self.cfg.timing.Ts, self.every, batch, self.derive, per_send)
-        self.cost_ns[node] = []
+        self.cost[node] = CallCost()
 
     def on_row(self, node: str, row: np.ndarray, columns) -> None:
         log = self.logs.get(node)
@@ -130,7 +130,7 @@ class RerunLogger:
         t0 = time.perf_counter_ns()
         log.on_row(row)
         dt = time.perf_counter_ns() - t0
-        self.cost_ns[node].append(dt)
+        self.cost[node].add(dt)
         self.send_s += dt * 1e-9
 
     def on_timing(self, node: str, values: dict) -> None:
@@ -158,7 +158,7 @@ class RerunLogger:
 
     def summary(self, node: str) -> dict:
         """Recording id, what was logged, and what it cost the node's loop."""
-        c = np.asarray(self.cost_ns.get(node, []), dtype=float) / 1e3
+        c = self.cost[node].stats_us() if node in self.cost else None
         lg = self.logs[node]
         out = {"recording_id": self.recording_id, "application_id": APP_ID, "mode": self.mode,
                "node": node, "series": len(lg.series), "rows_offered": lg.count,
@@ -167,8 +167,7 @@ class RerunLogger:
                "api": "send_record_batch" if lg.use_batches else "send_columns",
                "sender": self.rc.sender, "sends": lg.sends, "sender_thread_cpu_s": lg.sender_cpu_s,
                "errors": lg.errors,
-               "on_row_us": ({"mean": float(c.mean()), "p50": float(np.percentile(c, 50)),
-                              "p99": float(np.percentile(c, 99)), "max": float(c.max())} if c.size else None),
+               "on_row_us": c,
                "close_s": self.close_s.get(node)}
         if self.mode == "save" and self.run_dir is not None:
             f = self.run_dir / f"{node}.rrd"
@@ -186,6 +185,47 @@ class RerunLogger:
 
 
 RUN_ID_ENV = "DUALTELE_RUN_ID"     # set by `dualtele launch` for its three nodes
+
+
+class CallCost:
+    """Durations of a node's on_row calls in bounded memory: a block of raw values folded into a
+    fixed-bin summary (runtime/tickstats.py) whenever it fills, so a long run at 1 kHz keeps
+    the same few kilobytes; mean and max stay exact, percentiles are within one bin (0.5 %)."""
+    BLOCK = 4096
+
+    def __init__(self) -> None:
+        from dualtele.runtime.tickstats import Summary
+        self.summary = Summary()
+        self.block = np.empty(self.BLOCK, dtype=np.int64)
+        self.n = 0
+
+    def add(self, dt_ns: int) -> None:
+        self.block[self.n] = dt_ns
+        self.n += 1
+        if self.n == self.BLOCK:
+            self._fold()
+
+    def _fold(self) -> None:
+        self.summary.add(self.block[:self.n] * 1e-9)
+        self.n = 0
+
+    def merged(self, others=()) -> "CallCost":
+        """This record with others' folded in (for a figure over several nodes)."""
+        self._fold()
+        for o in others:
+            o._fold()
+            s, t = self.summary, o.summary
+            s.n, s.sum, s.min, s.max = s.n + t.n, s.sum + t.sum, min(s.min, t.min), max(s.max, t.max)
+            s.counts += t.counts
+        return self
+
+    def stats_us(self) -> dict | None:
+        """mean, p50, p99 and max [µs] (None: no call yet)."""
+        self._fold()
+        st = self.summary.stats()
+        if not st["n"]:
+            return None
+        return {k: st[k] * 1e6 for k in ("mean", "p50", "p99", "max")}
 
 
 def node_columns(node: str, scheme: str = "paper"):
