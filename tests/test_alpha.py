@@ -210,3 +210,60 @@ def test_slave_tick_by_hand(paper, feedforward):
     _close(row[lay["F_ed"]], F_ed, F_h1, F_h2)
     # a swapped weight would be visible: each weighted pair differs by far more than TOL
     assert min(np.min(np.abs(x1 - x2)), np.min(np.abs(A1 - A2)), np.min(np.abs(F_h1 - F_h2))) > 0.01
+
+
+# -- end to end: who the slave follows and what each operator feels ---------------------------
+
+# operator 1 moves its hand rest 3 cm along +x, operator 2 3 cm along -x (1-3 s), and both hold
+OPPOSED = ["timing.duration=10", "output.figures=false",
+           "m1.operator.rest.x={kind: waypoints, points: [[1, 0.0], [3, 0.03]]}",
+           "m2.operator.rest.x={kind: waypoints, points: [[1, 0.0], [3, -0.03]]}",
+           "m2.operator.force.y={kind: constant, value: 0.0}"]
+HOLD = 5.0          # s: the hold, after the moves (3 s) and two round trips of the longest channel
+
+
+def _rms(v) -> float:
+    return float(np.sqrt(np.mean(np.sum(v ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("alpha", [0.95, 0.05])
+def test_the_dominant_operator_leads_the_slave_and_feels_the_environment(paper, alpha):
+    """Experiment 2's delays (d1 = 0.4, d2 = 0.2, d3 = 0.5 s) and soft environment, the masters'
+    default force observers, two operators pulling apart. The slave sits the fraction alpha of
+    the way from master 2 to master 1 (eq. 4, as the slave received them); the dominant
+    operator feels the environment (eq. 7 / 8), the other one the dominant operator's hand."""
+    from dualtele.io.timeseries import vec
+    from dualtele.runtime.lockstep import run
+    r = run(paper("exp2_soft", f"alpha={alpha}", *OPPOSED))
+    assert r.metrics["stable"]
+    s, m1, m2 = r.data["slave"], r.data["m1"], r.data["m2"]
+    w = s["t"] > HOLD
+    x_s, x_1, x_2 = (vec(s, c)[w] for c in ("x", "rx_m1_x_meas", "rx_m2_x_meas"))
+    sep = x_1 - x_2
+    assert np.min(np.abs(sep[:, 0])) > 0.05            # the operators are 5-6 cm apart
+    lam = float(np.sum((x_s - x_2) * sep) / np.sum(sep * sep))
+    # Where along master 2 -> master 1 the slave sits: alpha, less the slave impedance's yield
+    # under the environment force (eq. 14 at rest: e = -F_e / K_sd = 0.13 N / 250 N/m = 0.5 mm
+    # towards home, 0.008 of the 60 mm separation; measured lam - alpha = -0.008 and +0.008).
+    # 0.02 covers that and what remains of the transient; swapped weights put it at 1 - alpha.
+    assert abs(lam - alpha) < 0.02, (alpha, lam)
+
+    # Forces over the whole run. Each master renders M_d xdd + B_d xd + K_d x = F_h - r with
+    # M_d = B_d = K_d = 0.1, so the hand force is r_i up to a few mN (and the observer's
+    # error); r_1 = alpha F_e^{d1} + (1 - alpha) F_h2^{d3}, r_2 = alpha F_h1^{d3} + (1 - alpha)
+    # F_e^{d2}. So the dominant operator's hand force follows the received environment force,
+    # and the other's the dominant's hand, each closer to it than to the other candidate by the
+    # ratio below (leader and follower measured 0.11 and 0.18 at alpha = 0.95, 0.11 and 0.30 at
+    # 0.05). With either master's weights swapped the larger of the two is 1.4 to 6.2 (measured
+    # for each swap at each alpha): 0.5, "twice as close", parts them.
+    fh1, fh2 = vec(m1, "F_h"), vec(m2, "F_h")
+    fe_at1, fh2_at1 = vec(m1, "rx_slave_F_e_used"), vec(m1, "rx_m2_F_h_used")
+    fe_at2, fh1_at2 = vec(m2, "rx_slave_F_e_used"), vec(m2, "rx_m1_F_h_used")
+    assert _rms(vec(s, "F_e")) > 0.05                   # there is a force to feel (0.11 N rms)
+    if alpha > 0.5:     # operator 1 dominant
+        leader = _rms(fh1 - fe_at1) / _rms(fh1 - fh2_at1)
+        follower = _rms(fh2 - fh1_at2) / _rms(fh2 - fe_at2)
+    else:
+        leader = _rms(fh2 - fe_at2) / _rms(fh2 - fh1_at2)
+        follower = _rms(fh1 - fh2_at1) / _rms(fh1 - fe_at1)
+    assert leader < 0.5 and follower < 0.5, (alpha, leader, follower)
