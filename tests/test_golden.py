@@ -1,7 +1,10 @@
 """The per-tick path reproduces the golden outputs of the paper's configurations.
 
 `tests/golden/*.npz` hold every recorded column of the three nodes as the runner produced
-them before the per-tick path was compiled (`tests/golden/generate.py`). Each case is run
+them before the per-tick path was compiled (`tests/golden/generate.py`), and one run at
+alpha = 0.8 (`exp2_soft-alpha08`, made later from the compiled path once tests/test_alpha.py's
+hand-computed ticks agreed with it: at the paper's alpha = 0.5 a swapped alpha and 1 - alpha
+changes nothing). Each case is run
 again and every column must agree with its golden values to 1e-9 of that column's range
 (the 1e-9 leaves room for floating-point reassociation in the compiled kernels — the
 closed-form arm terms differ from Pinocchio's recursive algorithms in the last bits — and

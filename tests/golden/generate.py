@@ -7,8 +7,10 @@ three nodes, as compressed arrays, for `tests/test_golden.py`.
 Cases: each of `configs/paper/*.yaml`, with the default force sources (masters use their
 observer, the slave its sensor) and with the other source on every node (masters their
 sensor, the slave its observer). The 100 Hz runs are kept whole; of the 1 kHz runs the first
-`SECONDS_1KHZ` seconds. Format: `store.py`. Regenerate only for an intentional numerical change, in a commit of
-its own that says why.
+`SECONDS_1KHZ` seconds. Every paper config has alpha = 0.5, where alpha and 1 - alpha are the
+same number, so `ALPHA_CASES` adds runs at another alpha (made from the code whose single ticks
+`tests/test_alpha.py` checks by hand). Format: `store.py`. Regenerate only for an intentional
+numerical change, in a commit of its own that says why.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ SOURCES = {
     "sensor": ["m1.force_source=sensor", "m2.force_source=sensor", "slave.force_source=observer"],
 }
 CONFIGS = ("exp1", "exp2_soft", "exp3_hard", "exp1_1khz", "exp2_soft_1khz", "exp3_hard_1khz")
+# name -> (paper config, overrides): experiment 2 has three different delays, so each weight
+# meets a signal of its own timing; its default force sources (the masters' observers)
+ALPHA_CASES = {"exp2_soft-alpha08": ("exp2_soft", ["alpha=0.8"])}
 
 
 def cases() -> dict[str, tuple[Path, list[str]]]:
@@ -38,6 +43,8 @@ def cases() -> dict[str, tuple[Path, list[str]]]:
         extra = [f"timing.duration={SECONDS_1KHZ}"] if c.endswith("1khz") else []
         for src, sets in SOURCES.items():
             out[f"{c}-{src}"] = (ROOT / "configs/paper" / f"{c}.yaml", ["output.figures=false", *extra, *sets])
+    for name, (c, sets) in ALPHA_CASES.items():
+        out[name] = (ROOT / "configs/paper" / f"{c}.yaml", ["output.figures=false", *sets])
     return out
 
 
