@@ -75,7 +75,7 @@ def test_tiny_sweep_end_to_end_and_resume(tmp_path):
 
     # other keys into the same folder: refused with a message, exit 2
     r4 = CliRunner().invoke(cli, ["sweep", str(cfg), "--vary", "d2=0,0.1", "--out", str(out), "--no-progress"])
-    assert r4.exit_code == 2 and "other columns" in r4.output
+    assert r4.exit_code == 2 and "--vary keys d1, m1.operator.M_h -> d2" in r4.output
     # a value the schema rejects: refused before anything runs
     r5 = CliRunner().invoke(cli, ["sweep", str(cfg), "--vary", "env.K_e=-1,5", "--out", str(tmp_path / "x"),
                                   "--no-progress"])
@@ -89,6 +89,46 @@ def tiny_config(path):
         "m1": {"force_source": "sensor", "operator": {"rest": {"x": {"kind": "step", "t0": 0.2, "after": 0.01}}}},
         "m2": {"force_source": "sensor"}}))
     return path
+
+
+def test_resume_with_another_base_is_refused_never_mixed(tmp_path):
+    """A resume matches the base configuration, not only the swept values: the same --vary into
+    the folder of a sweep of another file, or of the same file with another --set, is refused
+    with one message (exit 2) naming what differs, and the folder's rows stay as they were;
+    --overwrite starts afresh; a --set of a swept key is no difference (each point sets it)."""
+    cfg = tiny_config(tmp_path / "tiny.yaml")
+    other = tmp_path / "stiff.yaml"
+    other.write_text(cfg.read_text().replace("K_e: 5", "K_e: 50"))
+    out = tmp_path / "sw"
+    vary = ["--vary", "d1=0,0.1", "--out", str(out), "--json", "--no-progress"]
+    first = CliRunner().invoke(cli, ["sweep", str(cfg), *vary])
+    assert first.exit_code == 0, first.output
+    before = (out / "sweep.csv").read_bytes()
+
+    r = CliRunner().invoke(cli, ["sweep", str(other), *vary])
+    assert r.exit_code == 2, r.output
+    assert "another configuration" in r.output and "env.K_e 5.0 -> 50.0" in r.output and "--overwrite" in r.output
+    assert "Traceback" not in r.output and r.output.count("\n") == 1
+    r = CliRunner().invoke(cli, ["sweep", str(cfg), "--set", "alpha=0.9", *vary])
+    assert r.exit_code == 2 and "alpha 0.5 -> 0.9" in r.output and "--set alpha=0.9" in r.output, r.output
+    r = CliRunner().invoke(cli, ["sweep", str(cfg), "--analytic", *vary])
+    assert r.exit_code == 2 and "--analytic off -> on" in r.output, r.output
+    assert (out / "sweep.csv").read_bytes() == before          # nothing appended, nothing lost
+    assert json.loads((out / "sweep.json").read_text())["base"]["source"] == str(cfg)
+
+    same = CliRunner().invoke(cli, ["sweep", str(cfg), "--set", "delays.d1=0.3", *vary])
+    assert same.exit_code == 0 and json.loads(same.output)["ran"] == 0, same.output
+
+    fresh = CliRunner().invoke(cli, ["sweep", str(other), "--overwrite", *vary])
+    assert fresh.exit_code == 0, fresh.output
+    s = json.loads(fresh.output)
+    assert s["ran"] == 2 and s["skipped_already_done"] == 0 and s["base"]["source"] == str(other)
+    assert len(rows(out / "sweep.csv")) == 2
+
+    # rows with no record of their base (a sweep.json lost, or an older dualtele's): refused too
+    (out / "sweep.json").unlink()
+    r = CliRunner().invoke(cli, ["sweep", str(other), *vary])
+    assert r.exit_code == 2 and "no record of the configuration" in r.output, r.output
 
 
 @pytest.mark.timeout(180)

@@ -174,6 +174,8 @@ def _print_free(fr, agrees, against: str) -> None:
               help="sweep folder: sweep.csv (one row per point, appended as points finish), map.png, sweep.json")
 @click.option("--analytic", is_flag=True,
               help="also run the continuous and sampled stability analyses and the passivity test at every point")
+@click.option("--overwrite", is_flag=True,
+              help="start afresh: replace the sweep already in --out (a resume refuses one of another base config)")
 @click.option("--workers", type=click.IntRange(1, 256), default=None,
               help="local threads of the batched runner, or processes (default: all cores)")
 @click.option("--backend", "kind", type=click.Choice(["batch", "processes"]), default="batch", show_default=True,
@@ -184,7 +186,7 @@ def _print_free(fr, agrees, against: str) -> None:
 @click.option("--no-progress", is_flag=True, help="no progress bar")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 @user_errors
-def sweep(config: Path, overrides, varies, out, analytic, workers, kind, cluster, no_progress,
+def sweep(config: Path, overrides, varies, out, analytic, overwrite, workers, kind, cluster, no_progress,
           as_json) -> None:
     """Free-response verdicts and scenario objectives over a parameter grid (resumable; parallel)."""
     from dualtele.analysis.backends import make_backend
@@ -195,14 +197,16 @@ def sweep(config: Path, overrides, varies, out, analytic, workers, kind, cluster
     cfg = load(config, overrides)
     try:
         axes = [parse_vary(v) for v in varies]
-        sw = Sweep(to_plain(cfg), axes, out, str(config), base_dir_of(cfg), analytic)
+        sw = Sweep(to_plain(cfg), axes, out, str(config), base_dir_of(cfg), analytic, tuple(overrides))
+        if not overwrite:
+            sw.check_resume()               # before anything is built or started
         sw.validate_points()
         backend = make_backend(cluster, workers, kind)
         if not no_progress and not as_json:
             click.echo(f"{len(sw.points)} points over {', '.join(a.label for a in axes)} -> {sw.csv_path} "
                        f"({backend.name}, {backend.workers} workers)", err=True)
         try:
-            summary = sw.run(progress=not no_progress, backend=backend)
+            summary = sw.run(progress=not no_progress, backend=backend, overwrite=overwrite)
         except KeyboardInterrupt:
             raise UserError(f"interrupted; finished points are in {sw.csv_path}: run the same command again to resume") from None
     except SweepError as e:

@@ -7,20 +7,24 @@
 * Points run on a backend (:mod:`dualtele.analysis.backends`): the batched lock-step runner by
   default (a local process pool for what it does not cover), the process pool alone, or a
   Dask cluster. Each finished point is appended to the CSV and flushed, so an
-  interrupted sweep resumes by skipping the points whose parameter values are already there.
+  interrupted sweep resumes by skipping the points whose parameter values are already there,
+  once ``sweep.json`` shows the rows come from the same base configuration, varied keys and
+  ``--analytic`` (:mod:`dualtele.analysis.sweepid`); otherwise it refuses, or with
+  ``overwrite`` starts afresh.
 * ``map.png`` (:mod:`dualtele.analysis.maps`) and ``sweep.json`` summarise it.
 """
 
 from __future__ import annotations
 
 import csv
-import json
 import os
 import time
 from pathlib import Path
 
 from dualtele.analysis.grid import Axis, SweepError, grid, parse_cell, point_key
 from dualtele.analysis.points import ANALYTIC_COLUMNS, SIM_COLUMNS, PointTask
+from dualtele.analysis.sweepid import check_resume, identity, recorded
+from dualtele.io.rundir import write_json_atomic
 
 VERDICTS = ("stable", "unstable", "undecided")
 TEXT_COLUMNS = {"verdict", "fr_reason", "diverged", "an_dominant"}
@@ -30,7 +34,7 @@ class Sweep:
     """A sweep over ``axes`` from a base config dict, writing ``out/sweep.csv`` and ``out/map.png``."""
 
     def __init__(self, base: dict, axes: list[Axis], out: Path, source: str = "<config>", base_dir=None,
-                 analytic: bool = False):
+                 analytic: bool = False, overrides: tuple[str, ...] = ()):
         if not axes:
             raise SweepError("give at least one --vary KEY=SPEC")
         self.base, self.axes, self.out = base, axes, Path(out)
@@ -38,6 +42,7 @@ class Sweep:
         self.points = grid(axes)
         self.columns = [a.label for a in axes] + SIM_COLUMNS + (ANALYTIC_COLUMNS if analytic else [])
         self.csv_path = self.out / "sweep.csv"
+        self.identity = identity(base, axes, source, tuple(overrides), analytic)
 
     def task(self, values) -> PointTask:
         return PointTask(self.base, tuple(self.axes), tuple(values), self.source, self.base_dir, self.analytic)
@@ -57,6 +62,26 @@ class Sweep:
             with open(self.csv_path, "r+b") as f:
                 f.truncate(cut)
 
+    def has_rows(self) -> bool:
+        if not self.csv_path.exists():
+            return False
+        with open(self.csv_path, newline="") as f:
+            r = csv.reader(f)
+            return next(r, None) is not None and next(r, None) is not None
+
+    def check_resume(self) -> None:
+        """Refuse (SweepError) when the folder's rows come from another base, varied keys or --analytic."""
+        if self.has_rows():
+            check_resume(self.out, recorded(self.out), self.identity)
+
+    def start_afresh(self) -> None:
+        """Remove the folder's sweep (call once every point has validated)."""
+        for name in ("sweep.csv", "sweep.json", "map.png"):
+            try:
+                (self.out / name).unlink(missing_ok=True)
+            except OSError as e:
+                raise SweepError(f"{self.out / name}: cannot remove it to start afresh: {e}") from None
+
     def done_keys(self) -> set[tuple[str, ...]]:
         if not self.csv_path.exists():
             return set()
@@ -71,16 +96,21 @@ class Sweep:
             n = len(self.axes)
             return {point_key(parse_cell(c) for c in row[:n]) for row in r if len(row) == len(self.columns)}
 
-    def run(self, workers: int | None = None, progress: bool = True, backend=None) -> dict:
+    def run(self, workers: int | None = None, progress: bool = True, backend=None, overwrite: bool = False) -> dict:
         """Run the points not yet in the CSV on ``backend`` (default: the batched runner, with the
-        local process pool for the points it does not cover)."""
+        local process pool for the points it does not cover); ``overwrite``: drop the folder's
+        sweep first, else refuse one made from another base (SweepError)."""
         from dualtele.analysis.backends import make_backend
         try:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise SweepError(f"{self.out}: cannot create the sweep folder: {e}") from None
+        if overwrite:
+            self.start_afresh()
         self.repair()
+        self.check_resume()
         done = self.done_keys()
+        self._write_json({"base": self.identity})        # before the first row: what the rows come from
         todo = [v for v in self.points if point_key(v) not in done]
         backend = backend if backend is not None else make_backend(None, workers)
         t0 = time.perf_counter()
@@ -126,6 +156,7 @@ class Sweep:
             **{v: sum(1 for r in rows if r["verdict"] == v) for v in VERDICTS},
             "axes": {a.label: list(a.values) for a in self.axes},
             "failed": len(failures), "failures": failures[:10],
+            "base": self.identity,
         }
         if self.analytic:
             decided = [r for r in rows if r["verdict"] in ("stable", "unstable")]
@@ -134,8 +165,14 @@ class Sweep:
                 summary[f"{name}_agrees_with_free_response"] = sum(
                     1 for r in both if r[col] == (r["verdict"] == "stable"))
                 summary[f"{name}_compared"] = len(both)
-        (self.out / "sweep.json").write_text(json.dumps(summary, indent=1))
+        self._write_json(summary)
         return summary
+
+    def _write_json(self, data: dict) -> None:
+        try:
+            write_json_atomic(self.out / "sweep.json", data)
+        except OSError as e:
+            raise SweepError(f"{self.out / 'sweep.json'}: cannot write it: {e}") from None
 
 
 def read_rows(path: Path, columns: list[str]) -> list[dict]:
