@@ -58,7 +58,7 @@ def rtf(name: str, duration: float | None, repeats: int, overrides=()) -> dict:
         if best is None or t["real_time_factor"] > best["real_time_factor"]:
             best = t
     best["us_per_tick"] = best["wall_s"] / best["ticks"] * 1e6
-    best["stable"] = r.metrics["stable"]
+    best["within_limits"] = r.metrics["within_limits"]
     return best
 
 
@@ -161,7 +161,7 @@ def main() -> None:
     for name in ("exp1", "exp1_1khz"):
         out["rtf"][name] = r = rtf(name, a.duration, a.repeats)
         line = (f"  {name:10s}: {r['real_time_factor']:7.1f}x real time ({r['us_per_tick']:6.1f} us per tick, "
-                f"{r['ticks']} ticks, stable={r['stable']}), target >= {TARGETS[name]:g}x: "
+                f"{r['ticks']} ticks, within_limits={r['within_limits']}), target >= {TARGETS[name]:g}x: "
                 f"{'met' if r['real_time_factor'] >= TARGETS[name] else 'NOT met'}")
         if not a.no_baseline:
             b = out["uncompiled"][name] = uncompiled(name, a.duration)

@@ -76,7 +76,7 @@ def test_batched_runs_equal_the_single_runs_column_by_column():
         worst[n] = _worst(s.data, b.data)
         assert worst[n] <= TOL, (n, worst[n])
         assert b.metrics["diverged"] == s.metrics["diverged"], n
-        assert b.metrics["stable"] == s.metrics["stable"], n
+        assert b.metrics["within_limits"] == s.metrics["within_limits"], n
         assert b.metrics["objectives"] == s.metrics["objectives"], n
         assert (b.metrics["safety"]["stop"] is None) == (s.metrics["safety"]["stop"] is None), n
         for node in ("m1", "m2", "slave"):

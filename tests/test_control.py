@@ -69,7 +69,7 @@ def test_slave_realises_eq14_and_stays_in_the_boundary_layer(sensor_run):
 def test_default_paper_runs_keep_S_inside_the_boundary_layer(paper):
     cfg = paper("exp1", "timing.duration=8")
     r = run(cfg)
-    assert r.metrics["stable"]
+    assert r.metrics["within_limits"]
     assert r.metrics["sliding"]["max_abs_S"] < cfg.slave.phi
 
 
@@ -97,15 +97,15 @@ def test_controllers_and_observers_take_no_delay(paper):
     # and the same objects run under both: both runs stable
     for d in ("0", "0.4"):
         r = run(paper("exp2_soft", f"delays.d1={d}", f"delays.d2={d}", f"delays.d3={d}", "timing.duration=6"))
-        assert r.metrics["stable"], d
+        assert r.metrics["within_limits"], d
 
 
 def test_model_acceleration_feedforward_diverges_and_default_does_not(paper):
     """The spec's sampled-data caution: the literal eq. 20 (model a_mi) diverges at 1 kHz with
     experiment 1's inertial environment; the measured acceleration keeps it stable."""
     bad = run(paper("exp1_1khz", "slave.feedforward=model", "timing.duration=6"))
-    assert bad.metrics["stable"] is False
+    assert bad.metrics["within_limits"] is False
     assert bad.metrics["diverged"]
     good = run(paper("exp1_1khz", "timing.duration=6"))
-    assert good.metrics["stable"] is True
+    assert good.metrics["within_limits"] is True
     assert good.metrics["objectives"]["x_s"]["max"] < 0.01      # slave within 1 cm of x_sd

@@ -24,7 +24,7 @@ def dualtele(*args, cwd=None, timeout=600):
 def test_every_config_validates_and_runs_briefly(path):
     cfg = load_config(path, ["timing.duration=0.3"])
     r = run(cfg)
-    assert r.metrics["stable"], r.metrics["diverged"]
+    assert r.metrics["within_limits"], r.metrics["diverged"]
     assert len(r.data["slave"]["t"]) == cfg.timing.n_ticks // cfg.output.decimate + 1
 
 
@@ -45,7 +45,7 @@ def test_paper_experiment_full_duration(name, tmp_path):
     p = dualtele("run", CONFIGS / "paper" / f"{name}.yaml", "--out", out, "--no-progress")
     assert p.returncode == 0, p.stderr
     m = json.loads((out / "metrics.json").read_text())
-    assert m["stable"] is True
+    assert m["within_limits"] is True
     assert m["duration_s"] == pytest.approx(25.0)
     xs, fe, fh, obs = PAPER[name]
     assert m["objectives"]["x_s"]["nrmse"] < xs

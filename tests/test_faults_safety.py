@@ -98,7 +98,7 @@ def test_stale_peer_masters_ramp_out_slave_holds_then_resume():
     drift = np.max(np.linalg.norm(x[held] - x_on, axis=1))
     moving = np.max(np.linalg.norm(vec(m1, "x")[held] - vec(m1, "x")[np.argmax(held)], axis=1))
     assert drift < 0.2 * moving + 1e-4, (drift, moving)
-    assert res.metrics["safety"]["stop"] is None and res.metrics["stable"]
+    assert res.metrics["safety"]["stop"] is None and res.metrics["within_limits"]
 
 
 def test_on_stale_stop_names_the_peer_and_keeps_the_data(tmp_path):

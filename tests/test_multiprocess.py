@@ -63,7 +63,7 @@ def test_smoke_launch(tmp_path):
     for n in ("master1", "master2", "slave"):
         assert f"{n:>7}: ok" in r.stdout
     m = json.loads((out / "metrics.json").read_text())
-    assert m["stable"] is True
+    assert m["within_limits"] is True
     assert m["runner"]["kind"] == "realtime" and m["runner"]["complete"] is True
     for f in ("config.yaml", "m1.csv", "m2.csv", "slave.csv", "columns.json"):
         assert (out / f).is_file()
@@ -109,7 +109,7 @@ def test_start_order(tmp_path, order):
         assert seq is not None and seq <= 30, f"slave first used {m} seq {seq}"
     r = run_cli(["report", out], timeout=60)
     assert r.returncode == 0, r.stdout
-    assert json.loads((out / "metrics.json").read_text())["stable"] is True
+    assert json.loads((out / "metrics.json").read_text())["within_limits"] is True
 
 
 @pytest.mark.timeout(60)

@@ -239,10 +239,11 @@ def test_lockstep_runs_of_the_network_configs(tmp_path):
     assert ch["network"]["lost"] > 0 and ch["network"]["reordered"] > 0
     assert ch["network"]["ks_released_vs_configured"]["D"] == 0.0     # lock-step: zero-latency transport
     assert (tmp_path / "a" / "figures" / "network.png").stat().st_size > 10_000
-    assert json.loads((tmp_path / "a" / "metrics.json").read_text())["channels"]["m1->slave"]["network"]["lost"] > 0
+    assert json.loads((tmp_path / "a" / "channels.json").read_text())["m1->slave"]["network"]["lost"] > 0
+    assert json.loads((tmp_path / "a" / "metrics.json").read_text())["channels"]["m1->slave"]["lost"] > 0
     out = run(load_config(ROOT / "configs" / "network" / "outage.yaml", ["timing.duration=14"]))
     for n in ("m1", "m2", "slave"):
         ev = [e for e in out.metrics["safety"][n]["events"] if "safe" in e]
         assert [e["safe"] for e in ev] == [True, False], ev          # safe during the outage, then back
         assert 10.1 <= ev[0]["t_s"] <= 10.4 and 11.5 <= ev[1]["t_s"] <= 12.0
-    assert out.metrics["stable"]
+    assert out.metrics["within_limits"]

@@ -172,8 +172,8 @@ def test_netem_mode_delivers_the_configured_delays(tmp_path):
     r = run_cli(args, timeout=150)
     assert r.returncode == 0, r.stdout
     assert set(ours()) <= before                  # this run's namespaces are gone
-    m = json.loads((out / "metrics.json").read_text())
-    for ch, c in m["channels"].items():
+    channels = json.loads((out / "channels.json").read_text())
+    for ch, c in channels.items():
         net = c["network"]
         k = net["ks_latency_corrected"]
         print(f"netem {ch}: released p50 {net['released']['p50'] * 1e3:.2f} ms, p99 "

@@ -22,7 +22,7 @@ def _hand_run(force_profile: dict, seed=3):
         "env": {"M_e": 0.5, "B_e": 5.0, "K_e": 200.0},
     })
     r = run(cfg)
-    assert r.metrics["stable"]
+    assert r.metrics["within_limits"]
     m1 = r.data["m1"]
     late = m1["t"] >= 2.5                       # after convergence (observer time constant < 1 s)
     return vec(m1, "F_h")[late], vec(m1, "F_h_hat")[late]

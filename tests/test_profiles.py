@@ -37,7 +37,7 @@ def test_csv_profile_is_read_relative_to_the_config_and_drives_the_run(tmp_path)
     vals = sample_axes(cfg.m1.operator.force, ts, path.parent)
     assert vals[:, 0].tolist() == [1.0, 2.0] and vals[:, 1].tolist() == [0.0, 0.0]
     r = run(cfg)
-    assert r.metrics["stable"]
+    assert r.metrics["within_limits"]
     # the operator's push moves master 1 along +x, not along y
     x = r.data["m1"]["x_x"]
     assert x[-1] > 1e-3 and abs(r.data["m1"]["x_y"][-1]) < 0.1 * x[-1]

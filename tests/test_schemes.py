@@ -169,7 +169,7 @@ def test_channels_stay_passive_against_a_hard_environment(paper, scheme):
     their linear range. With TDPA's controllers off, the same channels generate energy."""
     from dualtele.analysis.energy import channel_balance, dissipated
     r = run(paper("exp3_hard", f"scheme={scheme}", *HARD))
-    assert r.metrics["stable"], r.metrics["diverged"]
+    assert r.metrics["within_limits"], r.metrics["diverged"]
     bal = channel_balance(r.data, scheme)
     assert set(bal) == {"d1", "d2", "d3"}
     for ch, b in bal.items():
@@ -180,7 +180,7 @@ def test_channels_stay_passive_against_a_hard_environment(paper, scheme):
         off = run(paper("exp3_hard", "scheme=tdpa", "schemes.tdpa.control=false", *HARD))
         assert min(b.min() for b in channel_balance(off.data, "tdpa").values()) < -1.0
     for other in ("paper", "direct"):
-        assert not run(paper("exp3_hard", f"scheme={other}", *HARD)).metrics["stable"]
+        assert not run(paper("exp3_hard", f"scheme={other}", *HARD)).metrics["within_limits"]
 
 
 LOSSY = ["network.all.delay.jitter=0.01", "network.all.loss.p=0.05", "network.all.duplicate=0.01",
@@ -197,7 +197,7 @@ def test_channels_stay_passive_over_a_lossy_jittery_network(paper, scheme):
     really happened."""
     from dualtele.analysis.energy import channel_balance
     r = run(paper("exp3_hard", f"scheme={scheme}", *HARD[:1], "timing.duration=60", "output.figures=false", *LOSSY))
-    assert r.metrics["stable"], r.metrics["diverged"]
+    assert r.metrics["within_limits"], r.metrics["diverged"]
     for name, c in r.metrics["channels"].items():
         assert c["received"] - c["accepted"] > 0.2 * c["received"], name        # lost, duplicated, overtaken
         assert c["drops"].get("duplicate", 0) > 0 and c["drops"].get("reordered", 0) > 0, name
@@ -213,9 +213,9 @@ def test_direct_diverges_at_the_papers_delays(paper):
     paper's scheme stays inside every limit; without delay the direct scheme does too."""
     long = ["timing.duration=200", "output.figures=false"]
     d = run(paper("exp1", "scheme=direct", *long)).metrics
-    assert not d["stable"] and "saturated" in d["diverged"]
-    assert run(paper("exp1", *long)).metrics["stable"]
-    assert run(paper("exp1", "scheme=direct", "delays.d1=0", "delays.d2=0", "delays.d3=0", *long)).metrics["stable"]
+    assert not d["within_limits"] and "saturated" in d["diverged"]
+    assert run(paper("exp1", *long)).metrics["within_limits"]
+    assert run(paper("exp1", "scheme=direct", "delays.d1=0", "delays.d2=0", "delays.d3=0", *long)).metrics["within_limits"]
 
 
 def test_compare_writes_table_figures_and_json(tmp_path, paper):

@@ -107,12 +107,12 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
         click.echo(f"dualtele run: {e}", err=True)
         sys.exit(EXIT_WRITE_FAILED)
     m = result.metrics
-    click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
+    click.echo(f"{out}: {'within limits' if m['within_limits'] else 'LEFT ITS LIMITS'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "
                f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}"
                + (f", max|S| {m['sliding']['max_abs_S']:.3g}" if m['sliding']['max_abs_S'] is not None else "")
                + ("" if cfg.scheme == "paper" else f" ({cfg.scheme} scheme)"))
-    if not m["stable"]:
+    if not m["within_limits"]:
         click.echo(f"  diverged: {m.get('diverged')}", err=True)
 
 

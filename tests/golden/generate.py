@@ -58,7 +58,7 @@ def main() -> None:
         back, _ = store.load(target)
         assert all(np.array_equal(back[n][c], r.data[n][c][::store.ROW_STEP], equal_nan=True)
                    for n in r.data for c in r.data[n]), "golden file does not read back"
-        print(f"{name}: {len(r.data['slave']['t'])} rows, stable={r.metrics['stable']}, "
+        print(f"{name}: {len(r.data['slave']['t'])} rows, within_limits={r.metrics['within_limits']}, "
               f"{target.stat().st_size / 1e6:.2f} MB", file=sys.stderr)
 
 

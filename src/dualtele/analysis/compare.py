@@ -85,7 +85,7 @@ def run_scheme(task: SchemeTask) -> dict:
     res = run(cfg, out_dir=task.out / task.scheme, overwrite=task.overwrite)
     m, data = res.metrics, res.data
     entry: dict[str, Any] = {
-        "scheme": task.scheme, "within_limits": bool(m["stable"]), "diverged": m.get("diverged"),
+        "scheme": task.scheme, "within_limits": bool(m["within_limits"]), "diverged": m.get("diverged"),
         "nrmse": {k: v["nrmse"] for k, v in m["objectives"].items()},
         "rms": {k: v["rms"] for k, v in m["objectives"].items()},
         "peak_force_N": {"F_h1": _peak(data, "m1", "F_h"), "F_h2": _peak(data, "m2", "F_h"),

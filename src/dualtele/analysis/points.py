@@ -99,7 +99,7 @@ class PointJob:
         row: dict[str, Any] = {a.label: format_value(x) for a, x in zip(task.axes, task.values)}
         row.update(verdict=v["verdict"], growth_rate=v["growth_rate"], growth_lo=v["growth_lo"],
                    growth_hi=v["growth_hi"], fr_duration=v["duration_s"], fr_reason=v.get("reason", ""),
-                   within_limits=bool(m["stable"]), diverged=m.get("diverged") or "")
+                   within_limits=bool(m["within_limits"]), diverged=m.get("diverged") or "")
         for o in OBJ_NAMES:
             ob = m["objectives"].get(o, {})
             row[f"nrmse_{o}"] = ob.get("nrmse")

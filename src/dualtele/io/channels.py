@@ -1,5 +1,5 @@
-"""The per-channel part of stats.json, metrics.json and the run summary, from a channel's
-bounded statistics (network/hist.py, io/channel_stats.py).
+"""The per-channel part of stats.json, channels.json, metrics.json and the run summary, from a
+channel's bounded statistics (network/hist.py, io/channel_stats.py).
 
 A channel's record keeps the figures reported before channel models existed (received,
 accepted, drops; mean/p50/p99/max of the send-to-release delay; `configured_s`; `error`,
@@ -8,6 +8,10 @@ the model lost and duplicated and the receiver dropped as reordered or duplicate
 longest gap between accepted messages (time and sequence numbers), the delivered-delay
 percentiles and histogram, and the two-sample KS statistic of the released delays against
 the configured ones (each released message's delay on a zero-latency transport).
+
+On disk the full records go to `channels.json`; `metrics.json` keeps one flat record per
+channel (:func:`compact`): the counts, the delays' p50/p99/max and, for a channel model that
+is not a constant delay, what the model did (loss, duplicates, reordering, the KS statistics).
 """
 
 from __future__ import annotations
@@ -79,6 +83,32 @@ def _latency_ns(rec: dict, H, A) -> float:
         return e["p50"] * 1e9
     r, c = summary(H[H_RELEASED], A[H_RELEASED]), summary(H[H_CONFIGURED], A[H_CONFIGURED])
     return (r["p50"] - c["p50"]) * 1e9 if r["n"] and c["n"] else 0.0
+
+
+CHANNELS_FILE = "channels.json"
+
+
+def compact(rec: dict) -> dict:
+    """metrics.json's flat record of one channel (the full record is in channels.json)."""
+    net = rec.get("network", {})
+    model = net.get("model", {})
+    out = {"model": model.get("kind", "constant"), "configured_s": rec.get("configured_s"),
+           "received": rec.get("received"), "accepted": rec.get("accepted"), "drops": rec.get("drops", {})}
+    for name, st in (("delay", rec), ("delivered", rec.get("delivered", {}))):
+        for q in ("p50", "p99", "max"):
+            out[f"{name}_{q}_s"] = st.get(q)
+    if model.get("kind") == "model":
+        ks, kc = net.get("ks_released_vs_configured", {}), net.get("ks_latency_corrected", {})
+        out.update(lost=net.get("lost"), duplicated=net.get("duplicated"), reordered=net.get("reordered"),
+                   longest_gap_s=net.get("longest_gap_s"), latency_s=net.get("latency_s"),
+                   ks_D=ks.get("D"), ks_p=ks.get("p"), ks_latency_corrected_D=kc.get("D"))
+    return out
+
+
+def for_disk(metrics: dict) -> tuple[dict, dict]:
+    """(metrics.json's content, channels.json's): the metrics with flat channel records, and the full ones."""
+    full = metrics.get("channels", {})
+    return {**metrics, "channels": {k: compact(v) for k, v in full.items()}}, full
 
 
 def channel_lines(channels: dict) -> list[str]:

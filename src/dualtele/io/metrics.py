@@ -1,4 +1,4 @@
-"""metrics.json: objective errors of eqs. 4-9, observer accuracy, the sliding variable, stability.
+"""metrics.json: objective errors of eqs. 4-9, observer accuracy, the sliding variable, the limits.
 
 Every objective is measured as the node that owns it saw it (its desired value built from
 the delayed values it received), after the warm-up:
@@ -7,8 +7,9 @@ the delayed values it received), after the warm-up:
   x_m2 = x_m2 - x_m2d  (master 2, eq. 6)     F_e  = F_e  - F_ed   (slave, eq. 9)
 rms: root mean square of the error's Euclidean norm; max: its largest value; nrmse: rms over
 the peak-to-peak range of the desired signal (the larger of the two axes' ranges), None when
-that range is zero. `stable` is false when a run left the configured limits (it is then cut
-short), went non-finite, or kept its commands saturated beyond `limits.saturation`. The
+that range is zero. `within_limits` is false when a run left the configured limits (it is then
+cut short), went non-finite, or kept its commands saturated beyond `limits.saturation`: it is
+no stability verdict (that is the free response's, analysis/freeresponse.py). The
 sliding variable S is the paper's scheme's (None under a baseline scheme).
 """
 
@@ -66,9 +67,9 @@ def compute_metrics(data: dict[str, dict[str, np.ndarray]], warmup: float, confi
     if diverged is None and saturation[worst] > max_saturation:
         diverged = (f"{worst}: command saturated in {100 * saturation[worst]:.0f}% of ticks after warm-up "
                     f"(limits.saturation {100 * max_saturation:.0f}%)")
-    stable = diverged is None and finite and np.isfinite(max_S)
+    within = diverged is None and finite and np.isfinite(max_S)
     return {
-        "stable": bool(stable),
+        "within_limits": bool(within),
         "diverged": diverged,
         "warmup_s": warmup,
         "duration_s": float(max(data[n]["t"][-1] if len(data[n]["t"]) else 0.0 for n in data)),

@@ -53,4 +53,7 @@ class RunWriter:
             from dualtele.io.channel_figure import write_network_figure
             write_network_figure(metrics.get("channels", {}), self.out / "figures" / "network.png",
                                  f"{self.cfg.name}: channel delays (lock-step)")
-        write_json_atomic(self.out / "metrics.json", metrics)   # last: marks the run complete
+        from dualtele.io.channels import CHANNELS_FILE, for_disk
+        flat, full = for_disk(metrics)
+        write_json_atomic(self.out / CHANNELS_FILE, full)
+        write_json_atomic(self.out / "metrics.json", flat)   # last: marks the run complete

@@ -14,9 +14,9 @@ import re
 import shutil
 from pathlib import Path
 
-RUN_MARKERS = ("metrics.json", "config.yaml", "m1.csv", "m2.csv", "slave.csv")
+RUN_MARKERS = ("metrics.json", "channels.json", "config.yaml", "m1.csv", "m2.csv", "slave.csv")
 # what a run folder may hold (every runner's outputs; hidden files are temporaries)
-RUN_ENTRY = re.compile(r"^(\..*|metrics\.json|config\.yaml|columns\.json|figures|"
+RUN_ENTRY = re.compile(r"^(\..*|metrics\.json|channels\.json|config\.yaml|columns\.json|figures|"
                        r"(m1|m2|slave)\.(csv|stats\.json|rrd|rerun\.json|log))$")
 
 

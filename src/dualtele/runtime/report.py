@@ -84,7 +84,10 @@ def report(out: Path) -> dict:
             for f in (out / "figures").glob("*.png"):
                 f.unlink(missing_ok=True)       # a half-written figure would take their room
             metrics["figures"] = f"not written: {write_problem(out / 'figures', e)}"
-    _write(out / "metrics.json", metrics)   # last: marks the run complete
+    from dualtele.io.channels import CHANNELS_FILE, for_disk
+    flat, full = for_disk(metrics)
+    _write(out / CHANNELS_FILE, full)
+    _write(out / "metrics.json", flat)   # last: marks the run complete
     return metrics
 
 
@@ -103,7 +106,7 @@ def summary(metrics: dict) -> str:
     def f(v, scale=1.0, fmt=".3g"):
         return "n/a" if v is None else format(v * scale, fmt)
     o = metrics["objectives"]
-    lines = [f"{'stable' if metrics['stable'] else 'UNSTABLE'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
+    lines = [f"{'within limits' if metrics['within_limits'] else 'LEFT ITS LIMITS'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
              f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {f(metrics['sliding']['max_abs_S'])}"]
     for n, t in metrics.get("timing", {}).items():
         lines.append(f"  {n:5s} period error p50 {f(t['period_error_p50_s'], 1e3, '.3f')} ms, "
