@@ -72,6 +72,9 @@ def test_verdict_is_confident_only_when_the_interval_excludes_zero(rate, verdict
     out = FR.judge(fake_run(t, y), L=1.0, t_pulse_end=0.3)
     assert out["verdict"] == verdict
     assert out["growth_lo"] <= out["growth_rate"] <= out["growth_hi"]
+    # the reason names the quantity the verdict and the CSV give: the growth rate, with its sign
+    want = {"stable": "growth rate below zero", "unstable": "growth rate above zero", "undecided": "contains zero"}
+    assert want[verdict] in out["reason"] and "decay rate" not in out["reason"], out["reason"]
 
 
 def test_a_run_that_left_the_limits_is_unstable_and_a_vanished_one_stable():

@@ -53,7 +53,7 @@ def test_tiny_sweep_end_to_end_and_resume(tmp_path):
     # 2 kg hands on a soft environment: stable in the free response and both analyses
     ok = by[("0", "2")]
     assert ok["verdict"] == "stable" and ok["an_stable"] == "True" and ok["sa_stable"] == "True"
-    assert float(ok["growth_hi"]) < 0 < float(ok["sa_margin"])
+    assert float(ok["growth_hi"]) < 0 and float(ok["sa_growth_rate"]) < 0
     # a 10 g hand: the master's reflected environment inertia dominates; the free response diverges
     assert by[("0.2", "0.01")]["verdict"] == "unstable" and by[("0.2", "0.01")]["sa_stable"] == "False"
     assert float(by[("0", "2")]["nrmse_x_s"]) < 1.0

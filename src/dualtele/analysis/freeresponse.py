@@ -215,7 +215,7 @@ def judge(res, L: float, t_pulse_end: float) -> dict:
             f" (fit before force/torque saturation at t = {saturated_at:.2f} s)" if saturated_at else "")
     elif fit["hi"] < 0:
         out["verdict"] = "stable"
-        out["reason"] = "decay rate below zero at 95% confidence"
+        out["reason"] = "growth rate below zero at 95% confidence"
     else:
         out["reason"] = "the rate's confidence interval contains zero"
     return out

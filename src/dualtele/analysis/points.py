@@ -24,7 +24,8 @@ OBJ_NAMES = ("x_s", "x_m1", "x_m2", "F_h1", "F_h2", "F_e")
 SIM_COLUMNS = (["verdict", "growth_rate", "growth_lo", "growth_hi", "fr_duration", "fr_reason",
                 "within_limits", "diverged"]
                + [f"nrmse_{o}" for o in OBJ_NAMES] + [f"rms_{o}" for o in OBJ_NAMES] + ["max_abs_S", "wall_s"])
-ANALYTIC_COLUMNS = ["an_stable", "an_margin", "an_dominant", "sa_stable", "sa_margin", "sa_freq_hz", "sa_states",
+# the analyses' rates are growth rates like the free response's (< 0 decays): minus their margins
+ANALYTIC_COLUMNS = ["an_stable", "an_growth_rate", "an_dominant", "sa_stable", "sa_growth_rate", "sa_freq_hz", "sa_states",
                     "pass_min_eig", "pass_w_at_min"]
 
 
@@ -121,9 +122,13 @@ def analytic_columns(cfg) -> dict:
     st = stability.analyse(p)
     sa = analyse_sampled(cfg, n_modes=2)
     pa = passivity.analyse(p)
-    return {"an_stable": st.stable, "an_margin": st.margin, "an_dominant": st.dominant,
-            "sa_stable": sa.stable, "sa_margin": sa.margin, "sa_freq_hz": sa.modes[0].freq_hz if sa.modes else None,
+    return {"an_stable": st.stable, "an_growth_rate": _neg(st.margin), "an_dominant": st.dominant,
+            "sa_stable": sa.stable, "sa_growth_rate": _neg(sa.margin), "sa_freq_hz": sa.modes[0].freq_hz if sa.modes else None,
             "sa_states": sa.states, "pass_min_eig": pa.min_eig, "pass_w_at_min": pa.w_at_min}
+
+
+def _neg(v):
+    return None if v is None else -v
 
 
 def analytic_point(task: PointTask) -> dict:

@@ -17,7 +17,7 @@ from dualtele.config.blocks import (DEFAULT_DEVICE, DEFAULT_SLAVE_ARM, MAX_TICKS
 from dualtele.config.experiment import Experiment, base_dir_of, config_hash, dump_yaml, to_plain
 from dualtele.config.load import (build_config, load_config, parse_override, read_yaml, set_dotted,
                                   yaml_load)
-from dualtele.config.markdown import schema_markdown
+from dualtele.config.markdown import field_unit, schema_markdown
 from dualtele.config.network import DIRECTIONS, DelayModel, GilbertElliott, Link, Loss, Network, direction_key
 from dualtele.config.profiles import AxisProfiles, Constant, CsvSamples, Profile, Sine, Step, Waypoints
 from dualtele.config.runtime import (ENDPOINT_PROTOCOLS, NodeEndpoints, RerunCfg, Safety, Transport,
@@ -29,7 +29,7 @@ __all__ = [
     "ConfigError", "Q", "Strict", "Vec2", "DEFAULT_DEVICE", "DEFAULT_SLAVE_ARM", "MAX_TICKS", "SINGULAR_SIN", "Arm",
     "Delays", "Environment", "Impedance", "Limits", "Master", "ObserverCfg", "Operator", "Output", "SensorNoise",
     "Slave", "Timing", "Experiment", "base_dir_of", "config_hash", "dump_yaml", "to_plain", "build_config",
-    "load_config", "parse_override", "read_yaml", "set_dotted", "yaml_load", "schema_markdown", "AxisProfiles",
+    "load_config", "parse_override", "read_yaml", "set_dotted", "yaml_load", "schema_markdown", "field_unit", "AxisProfiles",
     "Constant", "CsvSamples", "Profile", "Sine", "Step", "Waypoints", "ENDPOINT_PROTOCOLS", "NodeEndpoints",
     "RerunCfg", "Safety", "Transport", "endpoint_problem", "SCHEMES", "Schemes", "SlavePD", "TdpaCfg", "WaveCfg",
     "FieldProblem", "check_workspace", "profile_samples",

@@ -38,6 +38,21 @@ def schema_markdown() -> str:
     return "\n".join(out) + "\n"
 
 
+def field_unit(key: str) -> str | None:
+    """The unit the schema declares for the dotted `key` ("-" for a dimensionless one), or None
+    where the key names no field with a unit (a block, an unknown key, a field inside a union)."""
+    model: Any = Experiment
+    parts = key.split(".")
+    for p in parts[:-1]:
+        f = getattr(model, "model_fields", {}).get(p)
+        model = _submodel(f.annotation) if f is not None else None
+        if model is None:
+            return None
+    f = getattr(model, "model_fields", {}).get(parts[-1])
+    extra = f.json_schema_extra if f is not None else None
+    return extra.get("unit") if isinstance(extra, dict) else None
+
+
 def _submodel(ann: Any) -> type[BaseModel] | None:
     try:
         if isinstance(ann, type) and issubclass(ann, BaseModel):
