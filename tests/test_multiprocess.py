@@ -71,6 +71,16 @@ def test_smoke_launch(tmp_path):
     stats = read_stats(out)
     check_channels(stats, SMOKE_DELAYS)
     assert set(m["channels"]) == set(CHANNELS)
+    # figures/network.png's titles: a constant delay is said to be one, with the offsets at
+    # which messages were released and used (one tick later here), never a KS D of 1.000
+    import re
+
+    from dualtele.io.channel_figure import network_figure
+    fig = network_figure(json.loads((out / "channels.json").read_text()), "smoke", 0.01)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    assert len(titles) == 6 and not any("KS" in t for t in titles), titles
+    for t in titles:
+        assert re.search(r": constant \d+ ms; released \+\d+\.\d\d ms, used \+\d+\.\d ms \(\d+ ticks?\) after it", t), t
     for n in ("m1", "m2", "slave"):
         t = m["timing"][n]
         assert t["period_error_p50_s"] is not None and t["deadline_misses"] >= 0

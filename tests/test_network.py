@@ -247,3 +247,28 @@ def test_lockstep_runs_of_the_network_configs(tmp_path):
         assert [e["safe"] for e in ev] == [True, False], ev          # safe during the outage, then back
         assert 10.1 <= ev[0]["t_s"] <= 10.4 and 11.5 <= ev[1]["t_s"] <= 12.0
     assert out.metrics["within_limits"]
+
+
+def test_network_figure_of_constant_delays_has_plain_axes_and_says_constant():
+    """Constant delays (experiment 1, 400 ms on every channel, lock-step): each panel says
+    "constant 400 ms" and that every message was released and used at it, on a plain axis (no
+    offset such as 1e-6+4.00000001e2), and shows no KS statistic (of a point mass, meaningless);
+    a channel model's panel keeps its KS and its plain axis of delays."""
+    from dualtele.io.channel_figure import network_figure
+    from dualtele.runtime.lockstep import run
+    cfg = load_config(EXP1, ["timing.duration=1.5", "output.figures=false"])
+    res = run(cfg)
+    fig = network_figure(res.metrics["channels"], "exp1", cfg.timing.Ts)
+    fig.canvas.draw()
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(panels) == 6
+    for ax in panels:
+        assert ax.xaxis.get_major_formatter().get_offset() == "", ax.get_title()
+        assert ax.get_title().endswith("constant 400 ms; every message released and used at it"), ax.get_title()
+        assert "KS" not in ax.get_title() and "400 ms" in ax.get_xlabel()
+    wifi = load_config(ROOT / "configs" / "network" / "wifi.yaml", ["timing.duration=2", "output.figures=false"])
+    fig = network_figure(run(wifi).metrics["channels"], "wifi", wifi.timing.Ts)
+    fig.canvas.draw()
+    for ax in (a for a in fig.axes if a.get_visible()):
+        assert "KS D 0.000" in ax.get_title() and "latency" not in ax.get_title()      # lock-step: none on top
+        assert ax.xaxis.get_major_formatter().get_offset() == ""

@@ -52,7 +52,7 @@ class RunWriter:
                           f"d = ({self.cfg.delays.d1}, {self.cfg.delays.d2}, {self.cfg.delays.d3}) s")
             from dualtele.io.channel_figure import write_network_figure
             write_network_figure(metrics.get("channels", {}), self.out / "figures" / "network.png",
-                                 f"{self.cfg.name}: channel delays (lock-step)")
+                                 f"{self.cfg.name}: channel delays (lock-step)", self.cfg.timing.Ts)
         from dualtele.io.channels import CHANNELS_FILE, for_disk
         flat, full = for_disk(metrics)
         write_json_atomic(self.out / CHANNELS_FILE, full)

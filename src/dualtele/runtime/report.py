@@ -79,7 +79,8 @@ def report(out: Path) -> dict:
                           f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s")
             from dualtele.io.channel_figure import write_network_figure
             write_network_figure(metrics["channels"], out / "figures" / "network.png",
-                                 f"{cfg.get('name', 'experiment')}: channel delays (three processes)")
+                                 f"{cfg.get('name', 'experiment')}: channel delays (three processes)",
+                                 cfg.get("timing", {}).get("Ts"))
         except OSError as e:          # e.g. a full disk: the metrics matter more
             for f in (out / "figures").glob("*.png"):
                 f.unlink(missing_ok=True)       # a half-written figure would take their room
