@@ -119,6 +119,9 @@ def test_resume_with_another_base_is_refused_never_mixed(tmp_path):
     same = CliRunner().invoke(cli, ["sweep", str(cfg), "--set", "delays.d1=0.3", *vary])
     assert same.exit_code == 0 and json.loads(same.output)["ran"] == 0, same.output
 
+    # --overwrite removes nothing before every point has validated
+    bad = CliRunner().invoke(cli, ["sweep", str(other), "--overwrite", "--vary", "env.K_e=-1,5", *vary])
+    assert bad.exit_code == 2 and "K_e" in bad.output and (out / "sweep.csv").read_bytes() == before
     fresh = CliRunner().invoke(cli, ["sweep", str(other), "--overwrite", *vary])
     assert fresh.exit_code == 0, fresh.output
     s = json.loads(fresh.output)
