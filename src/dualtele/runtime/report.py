@@ -87,7 +87,10 @@ def report(out: Path) -> dict:
             metrics["figures"] = f"not written: {write_problem(out / 'figures', e)}"
     from dualtele.io.channels import CHANNELS_FILE, for_disk
     flat, full = for_disk(metrics)
-    _write(out / CHANNELS_FILE, full)
+    try:
+        write_json_atomic(out / CHANNELS_FILE, full)
+    except OSError as e:          # a full disk: the metrics matter more
+        flat["channels_file"] = f"not written: {write_problem(out / CHANNELS_FILE, e)}"
     _write(out / "metrics.json", flat)   # last: marks the run complete
     return metrics
 
