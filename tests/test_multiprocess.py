@@ -63,7 +63,7 @@ def test_smoke_launch(tmp_path):
     for n in ("master1", "master2", "slave"):
         assert f"{n:>7}: ok" in r.stdout
     m = json.loads((out / "metrics.json").read_text())
-    assert m["stable"] is True
+    assert m["within_limits"] is True
     assert m["runner"]["kind"] == "realtime" and m["runner"]["complete"] is True
     for f in ("config.yaml", "m1.csv", "m2.csv", "slave.csv", "columns.json"):
         assert (out / f).is_file()
@@ -71,6 +71,16 @@ def test_smoke_launch(tmp_path):
     stats = read_stats(out)
     check_channels(stats, SMOKE_DELAYS)
     assert set(m["channels"]) == set(CHANNELS)
+    # figures/network.png's titles: a constant delay is said to be one, with the offsets at
+    # which messages were released and used (one tick later here), never a KS D of 1.000
+    import re
+
+    from dualtele.io.channel_figure import network_figure
+    fig = network_figure(json.loads((out / "channels.json").read_text()), "smoke", 0.01)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    assert len(titles) == 6 and not any("KS" in t for t in titles), titles
+    for t in titles:
+        assert re.search(r": constant \d+ ms; released \+\d+\.\d\d ms, used \+\d+\.\d ms \(\d+ ticks?\) after it", t), t
     for n in ("m1", "m2", "slave"):
         t = m["timing"][n]
         assert t["period_error_p50_s"] is not None and t["deadline_misses"] >= 0
@@ -109,7 +119,7 @@ def test_start_order(tmp_path, order):
         assert seq is not None and seq <= 30, f"slave first used {m} seq {seq}"
     r = run_cli(["report", out], timeout=60)
     assert r.returncode == 0, r.stdout
-    assert json.loads((out / "metrics.json").read_text())["stable"] is True
+    assert json.loads((out / "metrics.json").read_text())["within_limits"] is True
 
 
 @pytest.mark.timeout(60)
