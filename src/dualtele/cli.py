@@ -51,7 +51,7 @@ def load(config: Path, overrides: tuple[str, ...]) -> Experiment:
 
 
 EXIT_WRITE_FAILED = 7       # as a node process's (runtime/realtime.py): a file of the run could not be written
-SIGNAL_COMMANDS = ("node", "launch")    # they install their own handlers (see dualtele/entry.py)
+SIGNAL_COMMANDS = ("node", "launch", "run")    # they install their own handlers (see dualtele/entry.py)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -91,21 +91,23 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
     7 a file could not be written (disk full: stopped, complete rows kept), 130 Ctrl-C."""
     from dualtele.runtime.lockstep import RunInterrupted, RunWriteFailed
     from dualtele.runtime.lockstep import run as run_lockstep
-    from dualtele.viz.rerun_log import make_logger, remove_recordings
+    from dualtele.viz.rerun_log import make_logger
 
-    cfg = load(config, overrides)
-    logger = make_logger(cfg, out, rerun_mode)      # None for off
-    if overwrite and out.is_dir():
-        remove_recordings(out)                      # never leave an earlier run's .rrd behind
+    from dualtele.entry import exit_before_start, release_signals
+    exit_before_start("dualtele run")     # until the kernels are compiled a Ctrl-C ends it at once: nothing is written
     try:
+        cfg = load(config, overrides)
+        logger = make_logger(cfg, out, rerun_mode)      # None for off
         result = run_lockstep(cfg, out_dir=out, overwrite=overwrite, progress=not no_progress,
-                              observers=[logger] if logger is not None else ())
+                              observers=[logger] if logger is not None else (), ready=release_signals)
     except RunInterrupted as e:
         click.echo(f"dualtele run: {e}", err=True)
         sys.exit(130)
     except RunWriteFailed as e:
         click.echo(f"dualtele run: {e}", err=True)
         sys.exit(EXIT_WRITE_FAILED)
+    finally:
+        release_signals()
     m = result.metrics
     click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "

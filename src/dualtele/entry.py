@@ -38,6 +38,21 @@ def release_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+def exit_before_start(prog: str) -> None:
+    """From now until `release_signals`, SIGINT/SIGTERM end the process at once with one line
+    and 128 + N (for a command that has written nothing yet, e.g. `run` while the kernels
+    compile: an exception raised there can be swallowed by numba's compiler callbacks)."""
+    def quit_now(signum, _frame):
+        try:
+            print(f"{prog}: {signal.Signals(signum).name} before the start; nothing was run", file=sys.stderr, flush=True)
+        finally:
+            os._exit(128 + signum)
+    for s in HELD:
+        signal.signal(s, quit_now)
+    for s in pending():
+        quit_now(s, None)
+
+
 def pending() -> list[int]:
     """Signals received while they were held (oldest first)."""
     return list(_pending)

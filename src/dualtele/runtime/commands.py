@@ -103,17 +103,18 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
            rt_priority: int) -> None:
     """Start the three nodes of CONFIG as processes, stream their logs, wait, and report.
 
-    Ctrl-C stops all three (they still write their outputs)."""
-    from dualtele.io.rundir import SpaceReserve, prepare_run_dir
+    Ctrl-C stops all three (they still write their outputs). With --overwrite the earlier run
+    is set aside and removed only once the three nodes have started; if they do not, it is
+    put back as it was."""
+    from dualtele.io.rundir import SpaceReserve, check_run_dir, prepare_run_dir, recover
     from dualtele.runtime.launcher import CLI_OF, ORDER, Launcher, describe_exit
     from dualtele.runtime.report import report, summary
-
-    from dualtele.viz.rerun_log import RUN_ID_ENV, new_run_id, remove_recordings, spawn_viewer
+    from dualtele.viz.rerun_log import RUN_ID_ENV, new_run_id, spawn_viewer
 
     cfg = load(config, overrides)                       # fail early, once, on a bad config
-    prepare_run_dir(out, overwrite)
-    if overwrite:
-        remove_recordings(out)
+    if note := recover(out):
+        click.echo(f"launch: {note}", err=True)
+    check_run_dir(out, overwrite)                       # refused here, before anything starts
     if (rerun_mode or cfg.rerun.mode) == "spawn":
         spawn_viewer(cfg)                               # one viewer; the nodes stream to it
     interrupted = []
@@ -127,9 +128,21 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     if interrupted:
         click.echo(f"launch: {signal.Signals(interrupted[0]).name} before the start; nothing was run", err=True)
         sys.exit(128 + interrupted[0])
+    out, previous = prepare_run_dir(out, overwrite)     # an earlier run is set aside, not deleted
     limit = cfg.transport.start_timeout + cfg.timing.duration * 3 + 60.0
-    reserve = SpaceReserve(out / ".launch.reserve", REPORT_RESERVE_BYTES)
+    reserve = SpaceReserve(out / ".launch.reserve", REPORT_RESERVE_BYTES)   # anonymous: gone with us
     netns, shared, per_node = None, [], {}
+
+    def started() -> bool:             # each node makes its CSV at the agreed start (runtime/realtime.py)
+        return all((out / f"{n}.csv").exists() for n in ORDER)
+
+    def should_stop() -> bool:
+        nonlocal previous
+        if previous is not None and started():
+            previous.discard()         # the new run is under way: the earlier one goes
+            previous = None
+        return bool(interrupted)
+    codes, ran = {}, False
     try:
         if cfg.transport.impairment == "netem":      # namespaces and qdiscs (transport/netem.py)
             from dualtele.transport.netem import NetemError, for_launch
@@ -137,12 +150,13 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
                 netns, shared, per_node = for_launch(cfg, lambda s: click.echo(s, err=True))
             except NetemError as e:
                 raise UserError(f"launch: {e}") from None
-        extra = (["--rerun", rerun_mode] if rerun_mode else []) + (["--rt-priority", str(rt_priority)] if rt_priority else [])
+        extra = ((["--rerun", rerun_mode] if rerun_mode else []) + (["--rt-priority", str(rt_priority)] if rt_priority else [])
+                 + (["--overwrite"] if overwrite else []))     # the nodes then accept other files in --out
         with Launcher(config, out, list(overrides) + shared, extra_args=extra, wrap=netns.wrap() if netns else None,
                       env={RUN_ID_ENV: new_run_id()}) as la:      # one Rerun recording id for the three
             for n in ORDER:
                 la.start(n, per_node.get(n, ()))
-            codes = la.wait(timeout=limit, should_stop=lambda: bool(interrupted))
+            codes = la.wait(timeout=limit, should_stop=should_stop)
             if interrupted:
                 click.echo("launch: stopping the three nodes", err=True)
                 codes = la.stop(grace_s=15.0)
@@ -154,13 +168,21 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
             netns.remove()
         release_signals()      # Python's defaults for the report
         reserve.release()      # room for the report, should the nodes have filled the disk
+        should_stop()          # every node is gone: a run that started discards the earlier one
+        ran = previous is None and started()
+        if previous is not None:
+            previous.restore()
+            click.echo(f"launch: the run did not start; {out} holds the earlier run again, as it was", err=True)
     for n, c in codes.items():
         click.echo(f"launch: {CLI_OF[n]:>7}: {describe_exit(c)}", err=True)
-    try:
-        metrics = report(out)
-    except OutputError as e:      # incomplete outputs: say so, keep the nodes' exit codes
-        click.echo(f"launch: no report: {e}", err=True)
-        metrics = None
+    metrics = None
+    if not ran:
+        click.echo("launch: no report: the nodes never started the run", err=True)
+    else:
+        try:
+            metrics = report(out)
+        except OutputError as e:      # unusable outputs: say so, keep the nodes' exit codes
+            click.echo(f"launch: no report: {e}", err=True)
     if metrics is not None:
         click.echo(f"{out}: {summary(metrics)}")
     if interrupted:
@@ -173,8 +195,14 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
 @click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
 @user_errors
 def report_cmd(run_dir: Path) -> None:
-    """Merge the three nodes' outputs in RUN_DIR into metrics.json and figures."""
+    """Merge the three nodes' outputs in RUN_DIR into metrics.json and figures.
+
+    A run whose nodes did not all finish (a node killed, a lock-step run interrupted) gets
+    metrics over what was recorded, marked `runner.complete: false` with the missing files."""
+    from dualtele.io.rundir import recover
     from dualtele.runtime.report import report, summary
+    if note := recover(run_dir):
+        click.echo(f"report: {note}", err=True)
     metrics = report(run_dir)
     click.echo(f"{run_dir}: {summary(metrics)}")
 

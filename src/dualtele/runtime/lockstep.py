@@ -18,6 +18,7 @@ import numpy as np
 from dualtele.config import MAX_TICKS, ConfigError, Experiment, base_dir_of
 from dualtele.devices.sim import SimMasterDevice, SimSlaveRobot
 from dualtele.io.chunkwriter import write_problem
+from dualtele.io.rundir import check_run_dir
 from dualtele.io.timeseries import Columns, RecordError, Recorder
 from dualtele.nodes.schemes import make_master, make_slave
 from dualtele.runtime.loop import NodeLoop
@@ -79,22 +80,36 @@ def build_loops(cfg: Experiment, publish, recorders: dict | None = None, observe
 
 
 def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
-        progress: bool = False, observers=(), tamper=None) -> RunResult:
+        progress: bool = False, observers=(), tamper=None, ready=None) -> RunResult:
     """Run the experiment; write the run folder if out_dir is given. `observers` are objects
     with on_row(node, row, columns) / close() (e.g. the Rerun logger). `tamper(sender, t_ns,
-    payload) -> payload | None` (fault-injection tests) may change or drop a publication."""
-    from dualtele.io.outputs import RunWriter
+    payload) -> payload | None` (fault-injection tests) may change or drop a publication.
+    `ready()` is called once the loops are built (the kernels compiled), before anything is
+    written; what it raises ends the run there."""
+    from dualtele.io.outputs import RunWriter, StartFailed
 
     check_in_memory(cfg)
-    writer = RunWriter(cfg, out_dir, overwrite) if out_dir is not None else None
+    if out_dir is not None:
+        check_run_dir(out_dir, overwrite)      # a folder that cannot take the run: said before the compile
     n_ticks = cfg.timing.n_ticks
     Ts_ns = seconds_to_ns(cfg.timing.Ts)
     dec = cfg.output.decimate
     cap = n_ticks // dec + 2
     cols = {n: Columns.of(n, cfg.scheme) for n in NODES}
-    recorders = {n: (writer.recorder(n, cols[n], cap) if writer else Recorder(cols[n], cap)) for n in NODES}
     bus = MemoryBus(tamper=tamper)
-    loops = build_loops(cfg, bus.publish, recorders, observers)
+    loops = build_loops(cfg, bus.publish, None, observers)     # compiles the kernels on a first run
+    if ready is not None:
+        ready()                  # nothing is written before this (e.g. the CLI's Ctrl-C during the compile)
+    writer = RunWriter(cfg, out_dir, overwrite) if out_dir is not None else None
+    try:
+        recorders = writer.start(cols, cap) if writer else {n: Recorder(cols[n], cap) for n in NODES}
+    except StartFailed as e:
+        raise RunWriteFailed(f"{e}: nothing was run (the folder is as it was)") from None
+    except KeyboardInterrupt:
+        writer.abandon()
+        raise RunInterrupted("interrupted before the start; nothing was run") from None
+    for n, lp in loops.items():
+        lp.record = recorders[n].append
     bus.attach({n: lp.inbox for n, lp in loops.items()})
     order = [loops[n] for n in NODES]
     bar = None
@@ -123,11 +138,16 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
             if stop:                   # e.g. safety.on_stale = stop and a peer went silent
                 safety_stop = f"t = {t_ns * 1e-9:.3f} s: {stop}"
                 break
-            if writer is not None and k % 64 == 0 and (failed := writer.failure()):
-                break                  # a full disk: stop here, say so below
+            if writer is not None and k % 64 == 0:
+                writer.commit()        # the run has started (idempotent): an earlier one set aside goes
+                if failed := writer.failure():
+                    break              # a full disk: stop here, say so below
             if bar is not None and k % 1000 == 0:
                 bar.update(min(1000, n_ticks - bar.n))
     except KeyboardInterrupt:
+        if writer is not None and k == 0:
+            writer.abandon()                     # not a tick ran: nothing of this run is left
+            raise RunInterrupted("interrupted before the first tick; nothing was run") from None
         for r in recorders.values():
             r.truncate((k + dec - 1) // dec)     # keep the ticks before the interrupted one, whole
         where = f" ({out_dir}: time series up to t = {k * cfg.timing.Ts:.3f} s, no metrics.json)" if writer else ""

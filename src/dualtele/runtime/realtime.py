@@ -93,17 +93,19 @@ def node_files(out: Path, node: str) -> list[Path]:
 
 
 def prepare_node_outputs(out: Path, node: str, overwrite: bool) -> Path:
-    """The run folder may hold the other nodes' files; refuse only our own (or a finished run)."""
+    """The run folder may hold the other nodes' files; refuse only our own (or a reported run).
+    Nothing is written or deleted here: the node's outputs are made when the run starts
+    (`NodeProcess._begin_outputs`), so a start that fails leaves nothing that blocks a retry."""
+    from dualtele.io.rundir import recover
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
+    recover(out)
     mine = [p for p in node_files(out, node) + [out / "metrics.json"] if p.exists()]
     if mine and not overwrite:
         raise OutputError(f"{out}: already holds {mine[0].name}; choose another folder or pass --overwrite")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        for p in mine:
-            p.unlink()
     except OSError as e:
         raise OutputError(f"{out}: cannot write there ({e.strerror})") from None
     return out
@@ -124,6 +126,8 @@ class NodeProcess:
         self.cfg, self.node = cfg, node
         self.rt_priority = rt_priority     # > 0: the loop thread runs SCHED_FIFO at this priority
         self.out = prepare_node_outputs(out_dir, node, overwrite)
+        self.overwrite = overwrite
+        self.recorder: Recorder | None = None       # made at the start (_begin_outputs)
         self.observers = list(observers)
         self.log = log or _print_log
         self.stop = StopFlag()
@@ -162,12 +166,7 @@ class NodeProcess:
         from dualtele.transport.zenoh_bus import ZenohBus
 
         cfg, node = self.cfg, self.node
-        try:
-            tmp = self.out / f".config.{node}.yaml"
-            tmp.write_text(dump_yaml(cfg))
-            os.replace(tmp, self.out / "config.yaml")    # identical text from every node
-        except OSError as e:
-            raise OutputError(f"{self.out}: cannot write config.yaml ({e.strerror})") from None
+        self._config_text = dump_yaml(cfg)      # written at the start (identical text from every node)
         old = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
         from dualtele.entry import pending as early_signals
         for s in early_signals():       # received while the CLI was still importing (dualtele/entry.py)
@@ -181,14 +180,8 @@ class NodeProcess:
             devs, nodes = build_nodes(cfg)
             dev, core = devs[node], nodes[node]
             del devs, nodes
-            row_s = cfg.timing.Ts * cfg.output.decimate         # rows reach the file every FLUSH_S of the run
-            try:
-                self.recorder = Recorder(Columns.of(node, cfg.scheme), 0, self.out / f"{node}.csv", keep=False, row_s=row_s,
-                                         chunk_rows=max(1, int(round(FLUSH_S / row_s))))
-            except RecordError as e:
-                raise OutputError(str(e)) from None
-            loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers,
-                            measure_only=cfg.transport.impairment == "netem")
+            loop = NodeLoop(cfg, core, dev, None, None, self.observers,
+                            measure_only=cfg.transport.impairment == "netem")     # records from the start on
             self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer)
             loop.publish = bus.publish
             outcome = self._session(loop, bus, reserve)
@@ -223,6 +216,10 @@ class NodeProcess:
                 return NodeOutcome(128 + (self.stop.signum or 0),
                                    f"{node}: {self.stop.reason} while waiting for the peers")
             bus.epoch_ns = start.epoch_ns
+            problem = self._begin_outputs(loop)
+            if problem:
+                bus.request_stop("write_failed", f"{node}: {problem}")
+                return NodeOutcome(EXIT_WRITE_FAILED, f"{node}: {problem}; could not start (nothing recorded)")
             self.log(f"{node}: start agreed ({'shared clock' if start.same_clock else 'clock offset by one latency'}), "
                      f"t = 0 in {(start.epoch_ns - time.monotonic_ns()) / 1e6:.0f} ms")
             loop.enable()
@@ -233,7 +230,7 @@ class NodeProcess:
                 for ob in self.observers:
                     ob.close()
         finally:
-            rec_problem = self._close_recorder()
+            rec_problem = self._close_recorder() if self.recorder is not None else None
         rec = self.recorder
         stats["record"] = {"rows": rec.total + rec.dropped, "rows_written": rec.rows_written,
                            "rows_lost": rec.total + rec.dropped - rec.rows_written, "error": rec.error}
@@ -254,6 +251,28 @@ class NodeProcess:
         if not self.stop or self.stop.kind == "peer_lost":
             bus.announce_done()
         return NodeOutcome(code, msg, stats)
+
+    def _begin_outputs(self, loop) -> str | None:
+        """At the agreed start (t = 0 is `start_lead`, at least ~60 ms, ahead): `config.yaml`
+        and this node's CSV, and with --overwrite the end of its earlier files. Before this,
+        the run folder holds nothing of this node but its log. Returns a problem, or None."""
+        from dualtele.io.rundir import write_text_atomic
+        cfg, node, out = self.cfg, self.node, self.out
+        try:
+            if self.overwrite:
+                for p in node_files(out, node)[1:] + [out / "metrics.json"]:
+                    p.unlink(missing_ok=True)
+            write_text_atomic(out / "config.yaml", self._config_text)
+        except OSError as e:
+            return write_problem(out / "config.yaml", e)
+        row_s = cfg.timing.Ts * cfg.output.decimate         # rows reach the file every FLUSH_S of the run
+        try:
+            self.recorder = Recorder(Columns.of(node, cfg.scheme), 0, out / f"{node}.csv", keep=False, row_s=row_s,
+                                     chunk_rows=max(1, int(round(FLUSH_S / row_s))))
+        except RecordError as e:
+            return str(e)
+        loop.record = self.recorder.append
+        return None
 
     def _close_recorder(self) -> str | None:
         try:

@@ -15,7 +15,7 @@ import yaml
 from dualtele.io.chunkwriter import write_problem
 from dualtele.io.metrics import OBJECTIVES, compute_metrics
 from dualtele.io.rundir import OutputError, write_json_atomic
-from dualtele.io.timeseries import read_timeseries
+from dualtele.io.timeseries import Columns, read_timeseries
 from dualtele.topology import NODES
 
 
@@ -33,44 +33,60 @@ _SIGNALS = {"t", "saturated", "S", "x_sd", "F_h_hat", "F_e_hat"} | {c for _, a, 
 REPORT_COLUMNS = {f"{s}{sfx}" for s in _SIGNALS for sfx in ("", "_x", "_y")}
 
 
+def _plain_hash(cfg: dict) -> str:
+    """config_hash (config/experiment.py) of the dumped config, read as plain data."""
+    import hashlib
+    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def report(out: Path) -> dict:
+    """metrics.json and figures from the run folder's files. Every node's CSV is needed; a node
+    without stats (killed, or a lock-step run that was interrupted) gives metrics over the rows
+    recorded, marked `runner.complete: false` with the missing files in `runner.missing`."""
     out = Path(out)
     if not out.is_dir():
         raise OutputError(f"{out}: no such run folder")
     cfg = _read_plain_config(out)
-    missing = [f"{n}.{ext}" for n in NODES for ext in ("csv", "stats.json") if not (out / f"{n}.{ext}").is_file()]
-    if missing:
-        raise OutputError(f"{out}: missing node outputs: {', '.join(missing)} "
-                          f"(did all three nodes write into this folder?)")
-    stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES}
-    if len({s["experiment_hash"] for s in stats.values()}) != 1:
+    no_csv = [f"{n}.csv" for n in NODES if not (out / f"{n}.csv").is_file()]
+    if no_csv:
+        raise OutputError(f"{out}: missing node outputs: {', '.join(no_csv)}: no metrics without every node's "
+                          f"time series (did all three nodes write into this folder?)")
+    stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES if (out / f"{n}.stats.json").is_file()}
+    missing = [f"{n}.stats.json" for n in NODES if n not in stats]
+    if len({s["experiment_hash"] for s in stats.values()}) > 1:
         which = ", ".join(f"{n}: {s['experiment_hash']}" for n, s in stats.items())
         raise OutputError(f"{out}: the three nodes ran different configs ({which})")
     data = {n: read_timeseries(out / f"{n}.csv", columns=REPORT_COLUMNS) for n in NODES}
-    _write(out / "columns.json", {n: stats[n]["columns"] for n in NODES})
-    diverged = next((stats[n]["diverged"] for n in NODES if stats[n].get("diverged")), None)
+    empty = [f"{n}.csv" for n in NODES if not len(data[n]["t"])]
+    if empty:
+        raise OutputError(f"{out}: {', '.join(empty)} holds no rows: nothing to report")
+    scheme = cfg.get("scheme", "paper")
+    _write(out / "columns.json", {n: stats[n]["columns"] if n in stats else Columns.of(n, scheme).schema() for n in NODES})
+    diverged = next((stats[n]["diverged"] for n in stats if stats[n].get("diverged")), None)
     warmup = float(cfg.get("limits", {}).get("warmup", 1.0))
-    metrics = compute_metrics(data, warmup, stats["slave"]["config_hash"], diverged)
+    chash = next((stats[n]["config_hash"] for n in ("slave", "m1", "m2") if n in stats), None) or _plain_hash(cfg)
+    metrics = compute_metrics(data, warmup, chash, diverged)
     metrics["channels"] = {}
-    for n in NODES:
+    for n in stats:
         metrics["channels"].update(stats[n]["channels"])
     nodes = {}
-    for n in NODES:
-        s = stats[n]
+    for n, s in stats.items():
         nodes[n] = {"ticks": s["ticks"], "ticks_planned": s["ticks_planned"], "t_end_s": s["t_end_s"],
                     "exit": s.get("exit"), "stop": s.get("stop"), "start": s.get("start"),
                     "bus": s.get("bus"), "peer_events": s.get("peer_events", []), **s["timing"]}
+    processes = bool(stats) or any((out / f"{n}.log").is_file() for n in NODES)
     metrics["runner"] = {
-        "kind": "realtime",
-        "complete": all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values())
+        "kind": "realtime" if processes else "lockstep",
+        "complete": not missing and all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values())
                     and diverged is None,
+        "missing": missing,        # a node killed (or a lock-step run interrupted): metrics over its rows recorded
         "nodes": nodes,
     }
     metrics["timing"] = {
         n: {"period_error_p50_s": nodes[n]["period_error_s"].get("p50"),
             "period_error_p99_s": nodes[n]["period_error_s"].get("p99"),
             "period_error_max_s": nodes[n]["period_error_s"].get("max"),
-            "deadline_misses": nodes[n]["deadline_misses"]} for n in NODES}
+            "deadline_misses": nodes[n]["deadline_misses"]} for n in nodes}
     if cfg.get("output", {}).get("figures", True):
         from dualtele.io.figures import write_figures
         d = cfg.get("delays", {})
@@ -103,7 +119,9 @@ def summary(metrics: dict) -> str:
     def f(v, scale=1.0, fmt=".3g"):
         return "n/a" if v is None else format(v * scale, fmt)
     o = metrics["objectives"]
-    lines = [f"{'stable' if metrics['stable'] else 'UNSTABLE'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
+    runner = metrics.get("runner", {})
+    lines = [f"INCOMPLETE (no {', '.join(runner['missing'])}): metrics over the rows recorded"] if runner.get("missing") else []
+    lines += [f"{'stable' if metrics['stable'] else 'UNSTABLE'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
              f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {f(metrics['sliding']['max_abs_S'])}"]
     for n, t in metrics.get("timing", {}).items():
         lines.append(f"  {n:5s} period error p50 {f(t['period_error_p50_s'], 1e3, '.3f')} ms, "
