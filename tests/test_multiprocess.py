@@ -124,8 +124,10 @@ def test_missing_peer_times_out(tmp_path):
     assert "m2 never appeared" in log and "transport.start_timeout" in log
     assert "slave: waiting for m2" in log
     assert not (out / "slave.stats.json").exists()
+    # a start that never happened leaves only the logs: nothing that blocks a retry (issue 18, item 13)
+    assert sorted(p.name for p in out.iterdir()) == ["m1.log", "slave.log"]
     r = run_cli(["report", out], timeout=30)
-    assert r.returncode == 2 and "missing node outputs" in r.stdout
+    assert r.returncode == 2 and "the run never started" in r.stdout and "m1.log" in r.stdout
 
 
 @pytest.mark.timeout(120)

@@ -24,6 +24,9 @@ def _read_plain_config(out: Path) -> dict:
     # profile paths against the run folder
     p = out / "config.yaml"
     if not p.is_file():
+        logs = [f"{n}.log" for n in NODES if (out / f"{n}.log").is_file()]
+        if logs:       # the nodes write config.yaml at the agreed start: this run never started
+            raise OutputError(f"{out}: no config.yaml: the run never started (its nodes' logs say why: {', '.join(logs)})")
         raise OutputError(f"{out}: no config.yaml: not a run folder written by the nodes")
     return yaml.safe_load(p.read_text()) or {}
 
@@ -74,14 +77,20 @@ def report(out: Path) -> dict:
         nodes[n] = {"ticks": s["ticks"], "ticks_planned": s["ticks_planned"], "t_end_s": s["t_end_s"],
                     "exit": s.get("exit"), "stop": s.get("stop"), "start": s.get("start"),
                     "bus": s.get("bus"), "peer_events": s.get("peer_events", []), **s["timing"]}
-    processes = bool(stats) or any((out / f"{n}.log").is_file() for n in NODES)
-    metrics["runner"] = {
-        "kind": "realtime" if processes else "lockstep",
-        "complete": not missing and all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values())
-                    and diverged is None,
-        "missing": missing,        # a node killed (or a lock-step run interrupted): metrics over its rows recorded
-        "nodes": nodes,
-    }
+    if stats or any((out / f"{n}.log").is_file() for n in NODES):
+        metrics["runner"] = {
+            "kind": "realtime",
+            "complete": not missing and diverged is None
+                        and all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values()),
+            "missing": missing,      # a node killed: metrics over the rows it recorded
+            "nodes": nodes,
+        }
+    else:                            # the lock-step runner's files (it writes metrics.json only at its end)
+        tm = cfg.get("timing", {})
+        planned = int(round(tm.get("duration", 0) / tm.get("Ts", 1))) // int(cfg.get("output", {}).get("decimate", 1)) + 1
+        rows = {n: int(len(data[n]["t"])) for n in NODES}
+        metrics["runner"] = {"kind": "lockstep", "complete": all(r == planned for r in rows.values()),
+                             "missing": [], "rows": rows, "rows_planned": planned, "nodes": {}}
     metrics["timing"] = {
         n: {"period_error_p50_s": nodes[n]["period_error_s"].get("p50"),
             "period_error_p99_s": nodes[n]["period_error_s"].get("p99"),
@@ -120,7 +129,11 @@ def summary(metrics: dict) -> str:
         return "n/a" if v is None else format(v * scale, fmt)
     o = metrics["objectives"]
     runner = metrics.get("runner", {})
-    lines = [f"INCOMPLETE (no {', '.join(runner['missing'])}): metrics over the rows recorded"] if runner.get("missing") else []
+    lines = []
+    if runner.get("missing"):
+        lines.append(f"INCOMPLETE (no {', '.join(runner['missing'])}): metrics over the rows recorded")
+    elif runner.get("kind") == "lockstep" and not runner.get("complete", True):
+        lines.append(f"INCOMPLETE (stopped at t = {metrics['duration_s']:.3f} s): metrics over the rows recorded")
     lines += [f"{'stable' if metrics['stable'] else 'UNSTABLE'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
              f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {f(metrics['sliding']['max_abs_S'])}"]
     for n, t in metrics.get("timing", {}).items():
