@@ -97,6 +97,8 @@ def test_nodes_stop_cleanly_when_the_launcher_is_killed(tmp_path):
     finally:
         la.cleanup()
     assert took is not None and took < 1.0, took
+    # the launcher's space reserve (and the nodes') died with them: nothing named is left (issue 18, item 6)
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".reserve")]
     for n in ("m1", "m2", "slave"):
         s = stats(out, n)
         assert s["exit"]["code"] == 8 and "the launcher" in s["exit"]["message"], s["exit"]

@@ -142,7 +142,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
             previous.discard()         # the new run is under way: the earlier one goes
             previous = None
         return bool(interrupted)
-    codes, ran = {}, False
+    codes, made = {}, []
     try:
         if cfg.transport.impairment == "netem":      # namespaces and qdiscs (transport/netem.py)
             from dualtele.transport.netem import NetemError, for_launch
@@ -169,14 +169,14 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
         release_signals()      # Python's defaults for the report
         reserve.release()      # room for the report, should the nodes have filled the disk
         should_stop()          # every node is gone: a run that started discards the earlier one
-        ran = previous is None and started()
+        made = [n for n in ORDER if (out / f"{n}.csv").exists()] if previous is None else []
         if previous is not None:
             previous.restore()
             click.echo(f"launch: the run did not start; {out} holds the earlier run again, as it was", err=True)
     for n, c in codes.items():
         click.echo(f"launch: {CLI_OF[n]:>7}: {describe_exit(c)}", err=True)
     metrics = None
-    if not ran:
+    if not made:
         click.echo("launch: no report: the nodes never started the run", err=True)
     else:
         try:
