@@ -297,3 +297,18 @@ def test_the_space_reserve_has_no_name_and_dies_with_its_holder(tmp_path):
         assert r.held and before - free() >= nbytes
         r.release()
         assert free() == before
+
+
+def test_two_overwrites_at_once_are_refused(tmp_path):
+    """A second --overwrite while the first still holds the earlier run aside: one message."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "m1.csv").write_text("t\n0\n")
+    prev = PreviousRun.set_aside(out)
+    try:
+        (out / "m1.csv").write_text("t\n")        # the first one's new run
+        with pytest.raises(Exception, match="another command is replacing the run"):
+            PreviousRun.set_aside(out)
+    finally:
+        prev.restore()
+    assert (out / "m1.csv").read_text() == "t\n0\n"

@@ -113,6 +113,9 @@ class PreviousRun:
         if not entries:
             return None
         d = out / BACKUP
+        if d.exists():       # recover() left it: its owner is alive
+            raise OutputError(f"{out}: another command is replacing the run there ({d} is in use); wait for it "
+                              f"or choose another folder")
         try:
             d.mkdir()
             fd = os.open(d / ".lock", os.O_RDWR | os.O_CREAT, 0o600)

@@ -133,7 +133,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     reserve = SpaceReserve(out / ".launch.reserve", REPORT_RESERVE_BYTES)   # anonymous: gone with us
     netns, shared, per_node = None, [], {}
 
-    def started() -> bool:             # each node makes its CSV at the agreed start (runtime/realtime.py)
+    def started() -> bool:             # each node makes its CSV at the agreed start (runtime/nodefiles.py)
         return all((out / f"{n}.csv").exists() for n in ORDER)
 
     def should_stop() -> bool:

@@ -40,9 +40,10 @@ from pathlib import Path
 
 from dualtele.config import Experiment, dump_yaml
 from dualtele.io.chunkwriter import write_problem
-from dualtele.io.rundir import OutputError, SpaceReserve, write_json_atomic
-from dualtele.io.timeseries import FLUSH_S, Columns, RecordError, Recorder
+from dualtele.io.rundir import SpaceReserve, write_json_atomic
+from dualtele.io.timeseries import RecordError, Recorder
 from dualtele.runtime.loopstats import channel_stats
+from dualtele.runtime.nodefiles import begin_outputs, prepare_node_outputs
 from dualtele.runtime.pacing import lower_timer_slack, wait_until
 from dualtele.runtime.parentwatch import ParentWatch
 from dualtele.runtime.tickstats import LoopStats
@@ -86,29 +87,6 @@ def _print_log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
     except (OSError, ValueError):
         pass
-
-
-def node_files(out: Path, node: str) -> list[Path]:
-    return [out / f"{node}.csv", out / f"{node}.stats.json"]
-
-
-def prepare_node_outputs(out: Path, node: str, overwrite: bool) -> Path:
-    """The run folder may hold the other nodes' files; refuse only our own (or a reported run).
-    Nothing is written or deleted here: the node's outputs are made when the run starts
-    (`NodeProcess._begin_outputs`), so a start that fails leaves nothing that blocks a retry."""
-    from dualtele.io.rundir import recover
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder")
-    recover(out)
-    mine = [p for p in node_files(out, node) + [out / "metrics.json"] if p.exists()]
-    if mine and not overwrite:
-        raise OutputError(f"{out}: already holds {mine[0].name}; choose another folder or pass --overwrite")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(f"{out}: cannot write there ({e.strerror})") from None
-    return out
 
 
 @dataclass
@@ -253,26 +231,11 @@ class NodeProcess:
         return NodeOutcome(code, msg, stats)
 
     def _begin_outputs(self, loop) -> str | None:
-        """At the agreed start (t = 0 is `start_lead`, at least ~60 ms, ahead): `config.yaml`
-        and this node's CSV, and with --overwrite the end of its earlier files. Before this,
-        the run folder holds nothing of this node but its log. Returns a problem, or None."""
-        from dualtele.io.rundir import write_text_atomic
-        cfg, node, out = self.cfg, self.node, self.out
-        try:
-            if self.overwrite:
-                for p in node_files(out, node)[1:] + [out / "metrics.json"]:
-                    p.unlink(missing_ok=True)
-            write_text_atomic(out / "config.yaml", self._config_text)
-        except OSError as e:
-            return write_problem(out / "config.yaml", e)
-        row_s = cfg.timing.Ts * cfg.output.decimate         # rows reach the file every FLUSH_S of the run
-        try:
-            self.recorder = Recorder(Columns.of(node, cfg.scheme), 0, out / f"{node}.csv", keep=False, row_s=row_s,
-                                     chunk_rows=max(1, int(round(FLUSH_S / row_s))))
-        except RecordError as e:
-            return str(e)
-        loop.record = self.recorder.append
-        return None
+        """At the agreed start: config.yaml and this node's CSV (runtime/nodefiles.py)."""
+        self.recorder, problem = begin_outputs(self.cfg, self.node, self.out, self.overwrite, self._config_text)
+        if self.recorder is not None:
+            loop.record = self.recorder.append
+        return problem
 
     def _close_recorder(self) -> str | None:
         try:
