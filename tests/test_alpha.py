@@ -236,7 +236,7 @@ def test_the_dominant_operator_leads_the_slave_and_feels_the_environment(paper, 
     from dualtele.io.timeseries import vec
     from dualtele.runtime.lockstep import run
     r = run(paper("exp2_soft", f"alpha={alpha}", *OPPOSED))
-    assert r.metrics["stable"]
+    assert r.metrics["within_limits"]
     s, m1, m2 = r.data["slave"], r.data["m1"], r.data["m2"]
     w = s["t"] > HOLD
     x_s, x_1, x_2 = (vec(s, c)[w] for c in ("x", "rx_m1_x_meas", "rx_m2_x_meas"))

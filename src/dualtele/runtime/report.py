@@ -15,7 +15,7 @@ import yaml
 from dualtele.io.chunkwriter import write_problem
 from dualtele.io.metrics import OBJECTIVES, compute_metrics
 from dualtele.io.rundir import OutputError, write_json_atomic
-from dualtele.io.timeseries import read_timeseries
+from dualtele.io.timeseries import Columns, read_timeseries
 from dualtele.topology import NODES
 
 
@@ -24,6 +24,9 @@ def _read_plain_config(out: Path) -> dict:
     # profile paths against the run folder
     p = out / "config.yaml"
     if not p.is_file():
+        logs = [f"{n}.log" for n in NODES if (out / f"{n}.log").is_file()]
+        if logs:       # the nodes write config.yaml at the agreed start: this run never started
+            raise OutputError(f"{out}: no config.yaml: the run never started (its nodes' logs say why: {', '.join(logs)})")
         raise OutputError(f"{out}: no config.yaml: not a run folder written by the nodes")
     return yaml.safe_load(p.read_text()) or {}
 
@@ -33,44 +36,66 @@ _SIGNALS = {"t", "saturated", "S", "x_sd", "F_h_hat", "F_e_hat"} | {c for _, a, 
 REPORT_COLUMNS = {f"{s}{sfx}" for s in _SIGNALS for sfx in ("", "_x", "_y")}
 
 
+def _plain_hash(cfg: dict) -> str:
+    """config_hash (config/experiment.py) of the dumped config, read as plain data."""
+    import hashlib
+    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def report(out: Path) -> dict:
+    """metrics.json and figures from the run folder's files. Every node's CSV is needed; a node
+    without stats (killed, or a lock-step run that was interrupted) gives metrics over the rows
+    recorded, marked `runner.complete: false` with the missing files in `runner.missing`."""
     out = Path(out)
     if not out.is_dir():
         raise OutputError(f"{out}: no such run folder")
     cfg = _read_plain_config(out)
-    missing = [f"{n}.{ext}" for n in NODES for ext in ("csv", "stats.json") if not (out / f"{n}.{ext}").is_file()]
-    if missing:
-        raise OutputError(f"{out}: missing node outputs: {', '.join(missing)} "
-                          f"(did all three nodes write into this folder?)")
-    stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES}
-    if len({s["experiment_hash"] for s in stats.values()}) != 1:
+    no_csv = [f"{n}.csv" for n in NODES if not (out / f"{n}.csv").is_file()]
+    if no_csv:
+        raise OutputError(f"{out}: missing node outputs: {', '.join(no_csv)}: no metrics without every node's "
+                          f"time series (did all three nodes write into this folder?)")
+    stats = {n: json.loads((out / f"{n}.stats.json").read_text()) for n in NODES if (out / f"{n}.stats.json").is_file()}
+    missing = [f"{n}.stats.json" for n in NODES if n not in stats]
+    if len({s["experiment_hash"] for s in stats.values()}) > 1:
         which = ", ".join(f"{n}: {s['experiment_hash']}" for n, s in stats.items())
         raise OutputError(f"{out}: the three nodes ran different configs ({which})")
     data = {n: read_timeseries(out / f"{n}.csv", columns=REPORT_COLUMNS) for n in NODES}
-    _write(out / "columns.json", {n: stats[n]["columns"] for n in NODES})
-    diverged = next((stats[n]["diverged"] for n in NODES if stats[n].get("diverged")), None)
+    empty = [f"{n}.csv" for n in NODES if not len(data[n]["t"])]
+    if empty:
+        raise OutputError(f"{out}: {', '.join(empty)} holds no rows: nothing to report")
+    scheme = cfg.get("scheme", "paper")
+    _write(out / "columns.json", {n: stats[n]["columns"] if n in stats else Columns.of(n, scheme).schema() for n in NODES})
+    diverged = next((stats[n]["diverged"] for n in stats if stats[n].get("diverged")), None)
     warmup = float(cfg.get("limits", {}).get("warmup", 1.0))
-    metrics = compute_metrics(data, warmup, stats["slave"]["config_hash"], diverged)
+    chash = next((stats[n]["config_hash"] for n in ("slave", "m1", "m2") if n in stats), None) or _plain_hash(cfg)
+    metrics = compute_metrics(data, warmup, chash, diverged)
     metrics["channels"] = {}
-    for n in NODES:
+    for n in stats:
         metrics["channels"].update(stats[n]["channels"])
     nodes = {}
-    for n in NODES:
-        s = stats[n]
+    for n, s in stats.items():
         nodes[n] = {"ticks": s["ticks"], "ticks_planned": s["ticks_planned"], "t_end_s": s["t_end_s"],
                     "exit": s.get("exit"), "stop": s.get("stop"), "start": s.get("start"),
                     "bus": s.get("bus"), "peer_events": s.get("peer_events", []), **s["timing"]}
-    metrics["runner"] = {
-        "kind": "realtime",
-        "complete": all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values())
-                    and diverged is None,
-        "nodes": nodes,
-    }
+    if stats or any((out / f"{n}.log").is_file() for n in NODES):
+        metrics["runner"] = {
+            "kind": "realtime",
+            "complete": not missing and diverged is None
+                        and all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values()),
+            "missing": missing,      # a node killed: metrics over the rows it recorded
+            "nodes": nodes,
+        }
+    else:                            # the lock-step runner's files (it writes metrics.json only at its end)
+        tm = cfg.get("timing", {})
+        planned = int(round(tm.get("duration", 0) / tm.get("Ts", 1))) // int(cfg.get("output", {}).get("decimate", 1)) + 1
+        rows = {n: int(len(data[n]["t"])) for n in NODES}
+        metrics["runner"] = {"kind": "lockstep", "complete": all(r == planned for r in rows.values()),
+                             "missing": [], "rows": rows, "rows_planned": planned, "nodes": {}}
     metrics["timing"] = {
         n: {"period_error_p50_s": nodes[n]["period_error_s"].get("p50"),
             "period_error_p99_s": nodes[n]["period_error_s"].get("p99"),
             "period_error_max_s": nodes[n]["period_error_s"].get("max"),
-            "deadline_misses": nodes[n]["deadline_misses"]} for n in NODES}
+            "deadline_misses": nodes[n]["deadline_misses"]} for n in nodes}
     if cfg.get("output", {}).get("figures", True):
         from dualtele.io.figures import write_figures
         d = cfg.get("delays", {})
@@ -110,7 +135,13 @@ def summary(metrics: dict) -> str:
     def f(v, scale=1.0, fmt=".3g"):
         return "n/a" if v is None else format(v * scale, fmt)
     o = metrics["objectives"]
-    lines = [f"{'within limits' if metrics['within_limits'] else 'LEFT ITS LIMITS'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
+    runner = metrics.get("runner", {})
+    lines = []
+    if runner.get("missing"):
+        lines.append(f"INCOMPLETE (no {', '.join(runner['missing'])}): metrics over the rows recorded")
+    elif runner.get("kind") == "lockstep" and not runner.get("complete", True):
+        lines.append(f"INCOMPLETE (stopped at t = {metrics['duration_s']:.3f} s): metrics over the rows recorded")
+    lines += [f"{'within limits' if metrics['within_limits'] else 'LEFT ITS LIMITS'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
              f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {f(metrics['sliding']['max_abs_S'])}"]
     for n, t in metrics.get("timing", {}).items():
         lines.append(f"  {n:5s} period error p50 {f(t['period_error_p50_s'], 1e3, '.3f')} ms, "
