@@ -60,6 +60,9 @@ def _cases():
                                    "alpha=0.7", "m2.force_source=sensor", "timing.duration=8"])
     # the same with safety.on_stale = stop: the run ends lost_hold after a peer went stale
     c["stop"] = load_config(EXP1, ["safety.max_velocity=0.004", "safety.on_stale=stop", "timing.duration=5"])
+    # a channel that never delivers within safety.first_message_timeout: m1 and the slave lose
+    # each other, hold safe lost_hold and the run stops; the others (0.4 s, under the bound) are fine
+    c["silent"] = load_config(EXP1, ["delays.d1=0.5", "safety.first_message_timeout=0.45", "timing.duration=2"])
     return c
 
 
@@ -91,6 +94,11 @@ def test_batched_runs_equal_the_single_runs_column_by_column():
     assert np.count_nonzero(np.diff(safe["safe"])) >= 2 and safe["engage"][-1] == 1.0    # went safe, came back
     assert sum(single["safe"].metrics["safety"]["slave"]["drops"]["m1"].values()) > 0
     assert single["stop"].metrics["safety"]["stop"] and len(single["stop"].data["slave"]["t"]) < 500
+    sil = single["silent"].metrics["safety"]
+    assert "lost peer" in sil["stop"] and not single["silent"].metrics["stable"]
+    assert sil["m1"]["never_heard"] == ["slave"] and sil["m2"]["never_heard"] == [] and sil["m2"]["safe_ticks"] == 0
+    # lost at the first tick after 0.45 s, held 0.3 s: the run's last tick is t = 0.76 s
+    assert single["silent"].data["m1"]["t"][-1] == pytest.approx(0.46 + 0.3)
     assert np.std(single["exp1"].data["m1"]["F_h_sensor_x"]) > 0        # noise is on
 
 

@@ -51,6 +51,7 @@ def load(config: Path, overrides: tuple[str, ...]) -> Experiment:
 
 
 EXIT_WRITE_FAILED = 7       # as a node process's (runtime/realtime.py): a file of the run could not be written
+EXIT_PEER_LOST = 6          # as a node process's: the safety guard stopped the run (a lost peer; docs/faults.md)
 SIGNAL_COMMANDS = ("node", "launch")    # they install their own handlers (see dualtele/entry.py)
 
 
@@ -88,7 +89,7 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
     """Run CONFIG in the deterministic single-process lock-step runner.
 
     Exit: 0 done (also when the run diverged: that is a result), 2 config/output error,
-    7 a file could not be written (disk full: stopped, complete rows kept), 130 Ctrl-C."""
+    6 stopped by the safety guard (a lost peer), 7 a file could not be written (disk full: stopped, complete rows kept), 130 Ctrl-C."""
     from dualtele.runtime.lockstep import RunInterrupted, RunWriteFailed
     from dualtele.runtime.lockstep import run as run_lockstep
     from dualtele.viz.rerun_log import make_logger, remove_recordings
@@ -107,11 +108,15 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
         click.echo(f"dualtele run: {e}", err=True)
         sys.exit(EXIT_WRITE_FAILED)
     m = result.metrics
-    click.echo(f"{out}: {'stable' if m['stable'] else 'UNSTABLE'}; "
+    stop = m["safety"]["stop"]
+    click.echo(f"{out}: {'STOPPED EARLY' if stop else 'stable' if m['stable'] else 'UNSTABLE'}; "
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "
                f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}"
                + (f", max|S| {m['sliding']['max_abs_S']:.3g}" if m['sliding']['max_abs_S'] is not None else "")
                + ("" if cfg.scheme == "paper" else f" ({cfg.scheme} scheme)"))
+    if stop:
+        click.echo(f"  stopped: {stop} (outputs written)", err=True)
+        sys.exit(EXIT_PEER_LOST)
     if not m["stable"]:
         click.echo(f"  diverged: {m.get('diverged')}", err=True)
 

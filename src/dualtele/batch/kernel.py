@@ -11,10 +11,11 @@ runtime/loop.py `NodeLoop.step` do it:
    a value lies beyond the receiver's `safety.max_*` limit (messages/validate.py `admit`:
    dropped, counted, the block keeps the older message). The payloads travel as float64
    vectors through a per-sender ring of sent blocks instead of as bytes: the same values.
-2. *guard* (safety/guard.py, watchdog.py, ramp.py): a peer is stale when its newest arrival
-   (stamp (k - 1) Ts: every node publishes every tick) or its newest accepted release is
-   older than `stale_gap`; the node is safe while any peer is stale; the engagement g ramps
-   up by Ts / ramp_in from 0 at the start, down by Ts / ramp_out while safe.
+2. *guard* (safety/guard.py, watchdog.py, ramp.py): a peer is lost (for good) when nothing
+   of it has been accepted `first_message_timeout` after t = 0, else stale when its newest
+   arrival (stamp (k - 1) Ts: every node publishes every tick) or its newest accepted release
+   is older than `stale_gap`; the node is safe while any peer is lost or stale; the
+   engagement g ramps up by Ts / ramp_in from 0 at the start, down by Ts / ramp_out while safe.
 3. *tick*: the node's kernel on its signal vector; the slave holds where it went safe (and at
    its first tick); the command goes to the device.
 4. *publish*: the sent block into the node's ring (read D >= 1 ticks later).
@@ -22,9 +23,10 @@ runtime/loop.py `NodeLoop.step` do it:
 6. *advance* the device (plant, sensors; the noise row of this tick).
 
 A run ends after the tick at which a node's recorded row left the limits (every node has
-stepped that tick), or after the tick at which a node with `safety.on_stale: stop` had been
-stale for `lost_hold`. Nothing else is modelled: no lost peers (lock-step has no liveliness),
-no malformed message, no jitter (the packing refuses what it does not cover, batch/pack.py).
+stepped that tick), or after the tick at which a node had had a lost peer for `lost_hold`,
+or, with `safety.on_stale: stop`, had been stale for `lost_hold`. Nothing else is modelled:
+no liveliness (lock-step has none), no malformed message, no jitter (the packing refuses what
+it does not cover, batch/pack.py).
 
 Arrays: per run r and node n (0 m1, 1 m2, 2 slave) the node's and the device's vectors as
 the single-run objects hold them (`P`, `S`, ...), padded to the widest; ragged per-run data
@@ -44,11 +46,12 @@ from dualtele.nodes.slave import slave_tick
 from dualtele.safety.divergence import row_beyond
 
 # per-run integers (IR)
-R_TICKS, R_TS_NS, R_DEC, R_GAP_NS, R_HOLD_NS, R_STOP_STALE, R_RING = range(7)
-N_IR = 7
-# per-run results (RES)
-X_TICKS, X_ROWS, X_DIV_NODE, X_STOP_NODE = range(4)
-N_RES = 4
+R_TICKS, R_TS_NS, R_DEC, R_GAP_NS, R_HOLD_NS, R_STOP_STALE, R_RING, R_FIRST_NS = range(8)
+N_IR = 8
+# per-run results (RES): ticks, rows, the node that diverged / stopped, why it stopped (STOP_*)
+X_TICKS, X_ROWS, X_DIV_NODE, X_STOP_NODE, X_STOP_KIND = range(5)
+N_RES = 5
+STOP_STALE, STOP_LOST = 0, 1
 # per-run, per-node counters (CNT): safe episodes, safe ticks, limited ticks, then per peer
 # (in topology.peers order) messages accepted and dropped
 C_EPISODES, C_SAFE_TICKS, C_LIMITED, C_ACCEPTED, C_DROPPED = 0, 1, 2, 3, 4
@@ -74,6 +77,7 @@ def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row
     c_run = np.zeros(cnt.shape[1:], np.int64)
     n_ticks, ts_ns, dec = ir[r, R_TICKS], ir[r, R_TS_NS], ir[r, R_DEC]
     gap_ns, hold_ns, stop_stale = ir[r, R_GAP_NS], ir[r, R_HOLD_NS], ir[r, R_STOP_STALE] > 0
+    first_ns = ir[r, R_FIRST_NS]
     nring = ir[r, R_RING]
     RING = np.zeros((3 * nring, mlim.shape[2]))   # the sent blocks of the last nring ticks, per node
     ni_max, nz_max = intent_len[r].max(), noise_len[r].max()
@@ -87,9 +91,12 @@ def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row
     safe = np.zeros(3, np.bool_)
     last_rel = np.full((3, 2), -1, np.int64)        # newest accepted release per (node, peer); -1: none
     stale_since = np.full(3, -1, np.int64)
+    lost = np.zeros((3, 2), np.bool_)               # per (node, peer): never heard within first_ns (sticky)
+    lost_since = np.full(3, -1, np.int64)
     nrec = 0
     div_node = -1
     stop_node = -1
+    stop_kind = -1
     k = 0
     slot = 0                                        # k mod nring
     rec_phase = 0                                   # k mod dec
@@ -122,26 +129,40 @@ def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row
                     c_run[n, C_DROPPED + 2 * q] += 1
             was = safe[n]                           # 2. guard
             stale = False
+            any_lost = False
             for q in range(2):
+                if last_rel[n, q] < 0 and t_ns > first_ns:
+                    lost[n, q] = True
+                if lost[n, q]:
+                    any_lost = True
+                    continue
                 gap_out = t_ns - last_rel[n, q] if last_rel[n, q] >= 0 else 0
                 if t_ns - arrival > gap_ns or gap_out > gap_ns:
                     stale = True
-            safe[n] = stale
+            bad = stale or any_lost
+            safe[n] = bad
+            if any_lost:
+                if lost_since[n] < 0:
+                    lost_since[n] = t_ns
+            else:
+                lost_since[n] = -1
             if stale:
+                if stale_since[n] < 0:
+                    stale_since[n] = t_ns
+            else:
+                stale_since[n] = -1
+            if bad:
                 if not was:
                     c_run[n, C_EPISODES] += 1
                 c_run[n, C_SAFE_TICKS] += 1
-                if stale_since[n] < 0:
-                    stale_since[n] = t_ns
                 g[n] = max(0.0, g[n] - ud[r, n, 1])
             else:
-                stale_since[n] = -1
                 g[n] = min(1.0, g[n] + ud[r, n, 0])
             if n < 2:                               # 3. tick
-                master_tick(P[n], S[n], NCOEF[n], NTERMS[n], IX[n], OBS[n], TR[n], rw, t, g[n], stale)
+                master_tick(P[n], S[n], NCOEF[n], NTERMS[n], IX[n], OBS[n], TR[n], rw, t, g[n], bad)
             else:
-                slave_tick(P[n], S[n], NCOEF[n], NTERMS[n], IX[n], OBS[n], TR[n], rw, t, g[n], stale,
-                           (stale and not was) or k == 0)
+                slave_tick(P[n], S[n], NCOEF[n], NTERMS[n], IX[n], OBS[n], TR[n], rw, t, g[n], bad,
+                           (bad and not was) or k == 0)
             cc = tab[n, T_CMD]
             CMD[n, 0] = rw[cc]
             CMD[n, 1] = rw[cc + 1]
@@ -167,19 +188,22 @@ def run_one(r, tab, ix, cidx, ir, dl, dns, ud, p, s, ncoef, nterms, obs, tr, row
         slot = slot + 1 if slot + 1 < nring else 0
         if div_node >= 0:
             break
-        if stop_stale:
-            for n in range(3):
-                if stale_since[n] >= 0 and t_ns - stale_since[n] >= hold_ns:
-                    stop_node = n
-                    break
-            if stop_node >= 0:
+        for n in range(3):                          # as SafetyGuard.stop_reason, node by node
+            if lost_since[n] >= 0 and t_ns - lost_since[n] >= hold_ns:
+                stop_node, stop_kind = n, STOP_LOST
                 break
+            if stop_stale and stale_since[n] >= 0 and t_ns - stale_since[n] >= hold_ns:
+                stop_node, stop_kind = n, STOP_STALE
+                break
+        if stop_node >= 0:
+            break
     cnt[r] = c_run
     row[r] = ROW
     res[r, X_TICKS] = k + 1
     res[r, X_ROWS] = nrec
     res[r, X_DIV_NODE] = div_node
     res[r, X_STOP_NODE] = stop_node
+    res[r, X_STOP_KIND] = stop_kind
 
 
 @kernel(parallel=True, nogil=True)

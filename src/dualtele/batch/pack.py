@@ -10,7 +10,8 @@ Covered: the three simulated nodes of the lock-step runner with
   the schema's arms are) — `dynamics: pinocchio` calls Pinocchio per tick;
 * the steady-gain observers (`observer.gain: steady`) — `recursive` runs filterpy per tick;
 * constant channel delays (`delays`), the default admission rule and magnitude limits, the
-  safety guard (stale peers, ramps, `on_stale`), any environment, noise, profile, decimation;
+  safety guard (stale peers, peers never heard from, ramps, `on_stale`), any environment, noise,
+  profile, decimation;
 * every other top-level config block at its default (a block the batch does not know, e.g.
   a network model or another scheme, falls back unless it is left at its default).
 
@@ -191,7 +192,7 @@ def pack(cfgs, columns=None) -> Packed:
             noises.append(z)
         guard = nd[0].guard
         ir[r] = [n_ticks, ts_ns, dec, guard.watch.gap_ns, guard.hold_ns,
-                 cfg.safety.on_stale == "stop", int(dl[r].max()) + 1]
+                 cfg.safety.on_stale == "stop", int(dl[r].max()) + 1, guard.watch.first_ns]
         sel = [list(layout(n).names) if columns[r] is None else list(columns[r][n]) for n in NODES]
         names.append(sel)
         rcols.append([np.array([layout(n).names.index(c) for c in cs], np.int64) for n, cs in zip(NODES, sel)])

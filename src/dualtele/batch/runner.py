@@ -91,7 +91,7 @@ def run_batch(cfgs, metrics=True, n_threads: int | None = None, columns=None) ->
 def _result(pk, r: int, with_metrics: bool, timing: dict):
     from dualtele.runtime.lockstep import RunResult
     a, cfg = pk.args, pk.cfgs[r]
-    ticks, rows, div_node, stop_node = (int(v) for v in a["res"][r])
+    ticks, rows, div_node, stop_node, stop_kind = (int(v) for v in a["res"][r])
     ts_ns = int(a["ir"][r, K.R_TS_NS])
     t_last = (ticks - 1) * ts_ns * 1e-9
     data = {}
@@ -108,10 +108,14 @@ def _result(pk, r: int, with_metrics: bool, timing: dict):
     if stop_node >= 0:
         n = NODES[stop_node]
         stop = (f"t = {t_last:.3f} s: {n}: stale peer data for {cfg.safety.lost_hold:g} s "
-                f"(safety.stale_gap {cfg.safety.stale_gap:g} s, safety.on_stale = stop)")
+                f"(safety.stale_gap {cfg.safety.stale_gap:g} s, safety.on_stale = stop)" if stop_kind == K.STOP_STALE else
+                f"t = {t_last:.3f} s: {n}: lost peer (nothing received within safety.first_message_timeout = "
+                f"{cfg.safety.first_message_timeout:g} s of t = 0); held safe, stopped")
     if with_metrics:
         from dualtele.io.metrics import compute_metrics
         m = compute_metrics(data, cfg.limits.warmup, cfg.hash(), diverged, cfg.limits.saturation)
+        if stop:                       # cut short by the guard, as runtime/lockstep.py says
+            m["stable"] = False
     else:
         m = {"diverged": diverged}
     cnt = a["cnt"][r]

@@ -134,6 +134,10 @@ class Safety(Strict):
                             "implausible: dropped, counted (`future_stamp`); covers the clock offset between hosts", gt=0, le=10)
     seq_slack: float = Q(1.0, "s", "a received sequence number may lead the ticks elapsed since the last accepted "
                          "message (and since t = 0) by this much time; beyond: dropped, counted (`seq_jump`)", gt=0, le=60)
+    first_message_timeout: float = Q(
+        2.0, "s", "a peer from which nothing has been released and accepted this long after t = 0 (a channel that "
+        "never delivers) counts as lost: held safe `lost_hold`, then the run stops; above the longest channel delay "
+        "plus its jitter and the start's (docs/faults.md)", gt=0, le=600)
     on_stale: Literal["resume", "stop"] = Q(
         "resume", "-", "stale data: resume (go safe, ramp back in when fresh data flows again) or stop the run")
     lost_hold: float = Q(0.3, "s", "after a peer is gone (liveliness token dropped) a node stays safe this long "

@@ -154,8 +154,10 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     for lp in order:
         metrics["channels"].update(lp.inbox.delay_stats())
     timing = {"wall_s": wall, "ticks": k + 1, "real_time_factor": (k + 1) * cfg.timing.Ts / wall if wall else None}
-    metrics["runner"] = {"kind": "lockstep", **timing}
+    metrics["runner"] = {"kind": "lockstep", "complete": safety_stop is None and diverged is None, **timing}
     metrics["safety"] = {"stop": safety_stop, **{lp.node: lp.guard.summary() for lp in order}}
+    if safety_stop:                    # cut short by the guard (a lost peer): no verdict of a whole run
+        metrics["stable"] = False
     for lp in order:
         metrics["safety"][lp.node]["drops"] = {p: dict(ch.drops) for p, ch in lp.inbox.channels.items()}
     if writer is not None:

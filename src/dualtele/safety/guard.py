@@ -30,7 +30,7 @@ class SafetyGuard:
         self.cfg = s
         self.hold_ns = int(round(s.lost_hold * 1e9))      # how long a lost (or stopping-stale) peer is held
         self.node = node
-        self.watch = Watchdog(peers, s.stale_gap)
+        self.watch = Watchdog(peers, s.stale_gap, s.first_message_timeout)
         self.engage = Engagement(s.ramp_in, s.ramp_out, Ts)
         self.safe = False
         self.events: list[dict] = []
@@ -112,8 +112,15 @@ class SafetyGuard:
         if self._lost_since is not None and t_ns - self._lost_since >= self.hold_ns:
             peers = sorted((p for p in self.watch.peers if self.watch.status[p] == LOST),
                            key=lambda p: p != (self.first_lost or ("",))[0])     # the first lost first
-            return (f"lost peer {', '.join(peers)} (liveliness token dropped at t = "
-                    f"{self._lost_since * 1e-9:.3f} s); held safe, stopped")
+            silent = [p for p in peers if p in self.watch.silent]
+            at = f"at t = {self._lost_since * 1e-9:.3f} s"
+            why = f"liveliness token dropped {at}"
+            if silent:
+                why = "; ".join(([] if len(silent) == len(peers) else ["liveliness token dropped"]) + [
+                    f"nothing received from {', '.join(silent)} within safety.first_message_timeout = "
+                    f"{self.cfg.first_message_timeout:g} s of t = 0 (a channel that never delivers, or a longer "
+                    f"delay)", f"lost {at}"])
+            return f"lost peer {', '.join(peers)} ({why}); held safe, stopped"
         if (self.cfg.on_stale == "stop" and self._stale_since is not None
                 and t_ns - self._stale_since >= self.hold_ns):
             peers = [p for p in self.watch.peers if self.watch.status[p] == STALE]
@@ -124,6 +131,7 @@ class SafetyGuard:
     def summary(self) -> dict:
         return {"episodes": self.episodes, "safe_ticks": self.safe_ticks, "limited_ticks": self.limited,
                 "status": dict(self.watch.status), "events": list(self.events),
+                "never_heard": sorted(self.watch.silent),
                 "first_lost": ({"peer": self.first_lost[0], "t_s": self.first_lost[1] * 1e-9}
                                if self.first_lost else None)}
 
