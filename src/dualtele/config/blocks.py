@@ -22,6 +22,10 @@ class Timing(Strict):
                         gt=0, le=86_400)
     substeps: int = Q(1, "-", "physics integration steps per controller tick", ge=1, le=1000)
     seed: int = Q(0, "-", "seed of every random stream (sensor noise)", ge=0)
+    resync_after: float = Q(0.05, "s", "node processes: a tick this much later than its deadline (a stall: the host "
+                            "did not run the process) makes the loop skip to the tick due now (the skipped ticks are "
+                            "counted, the time series shows the gap) instead of replaying the missed ticks in a burst; "
+                            "shorter delays are caught up", ge=0, le=10)
 
     @property
     def n_ticks(self) -> int:

@@ -1,4 +1,5 @@
-"""Pacing a loop on absolute deadlines of the monotonic clock (the process runner's clock)."""
+"""Pacing a loop on absolute deadlines of the monotonic clock (the process runner's clock),
+and resynchronising it to that clock after a stall."""
 
 from __future__ import annotations
 
@@ -32,3 +33,17 @@ def wait_until(deadline_ns: int, spin_ns: int = SPIN_NS) -> None:
             while mono() < deadline_ns:
                 sleep(0)
             return
+
+
+def resync(k: int, now_ns: int, epoch_ns: int, Ts_ns: int, after_ns: int, last: int | None = None) -> int:
+    """The tick to run at `now_ns` when tick k is next: k itself while it is at most `after_ns`
+    late (a late tick runs at once: a short delay is caught up), else — after a stall (the host
+    did not run the process: SIGSTOP, a suspended VM, swapping) — the tick due now, at most
+    `last`: the ticks between are skipped, never replayed back to back, so the device never
+    gets a burst of commands and the time series shows the gap."""
+    if now_ns - (epoch_ns + k * Ts_ns) <= after_ns:
+        return k
+    due = (now_ns - epoch_ns) // Ts_ns
+    if last is not None:
+        due = min(due, last)
+    return max(k, int(due))

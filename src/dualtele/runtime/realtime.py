@@ -5,8 +5,10 @@ Tick k is due at epoch + k Ts (epoch = the agreed t = 0). The loop sleeps until 
 the deadline and spins the rest (runtime/pacing.py), then steps the node's loop at the
 current experiment time (poll the inbox, the compiled tick, publish, record, advance the
 device). It never waits on the network: the Zenoh callbacks only append to the inbox's delay
-lines. A late tick runs at once (the loop never skips a tick: simulated physics advances one
-Ts per tick); a tick that ends after the next tick's deadline counts as a deadline miss.
+lines. A late tick runs at once; a tick that ends after the next tick's deadline counts as a
+deadline miss. After a stall (a tick more than `timing.resync_after` late: the host did not run
+the process) the loop skips to the tick due now (runtime/pacing.py `resync`): the missed ticks
+are counted (`ticks_skipped`, `stalls`), never replayed in a burst, and `t` jumps in the CSV.
 Timing statistics are kept beside the loop (runtime/tickstats.py, loopstats.py), in memory
 that does not grow with the run; the rows stream to disk (io/timeseries.py).
 
@@ -43,9 +45,11 @@ from dualtele.io.chunkwriter import write_problem
 from dualtele.io.rundir import OutputError, SpaceReserve, write_json_atomic
 from dualtele.io.timeseries import FLUSH_S, Columns, RecordError, Recorder
 from dualtele.runtime.loopstats import channel_stats
-from dualtele.runtime.pacing import lower_timer_slack, wait_until
+from dualtele.runtime.pacing import lower_timer_slack, resync, wait_until
+from dualtele.runtime.presence import Presence
 from dualtele.runtime.parentwatch import ParentWatch
 from dualtele.runtime.tickstats import LoopStats
+from dualtele.safety.guard import describe
 from dualtele.topology import NODES, peers
 from dualtele.transport.delay import seconds_to_ns
 
@@ -274,16 +278,18 @@ class NodeProcess:
         if kind == "launcher":
             return EXIT_LAUNCHER_LOST, f"{node}: {stop.reason}; stopped at t = {t:.3f} s (outputs written)"
         if kind == "peer_lost":
-            return EXIT_PEER_LOST, f"{node}: {stop.reason} at t = {t:.3f} s (outputs written)"
+            return EXIT_PEER_LOST, f"{node}: {stop.reason} at t = {t:.3f} s{self.presence.note()} (outputs written)"
         if kind == "signal":
             return 128 + stop.signum, f"{node}: stopped by {stop.reason} at t = {t:.3f} s (outputs written)"
         if kind == "peer":
             return EXIT_STOPPED, f"{node}: stopped early: {stop.reason} (outputs written)"
         if kind == "diverged":
             return EXIT_OK, f"{node}: run diverged ({stop.reason}); stopped at t = {t:.3f} s"
-        return EXIT_OK, f"{node}: finished at t = {t:.3f} s"
+        st = stats["stalls"]
+        return EXIT_OK, f"{node}: finished at t = {t:.3f} s" + (
+            f" ({st['count']} stall(s): {st['ticks_skipped']} ticks skipped)" if st["count"] else "")
 
-    def _tell_peers(self, bus) -> None:
+    def _tell_peers(self, bus, guard) -> None:
         """At the start of our stop ramp: ask the peers to stop too, so that the three ramp out
         together (a peer's own request, a lost peer and a divergence need no request here)."""
         stop = self.stop
@@ -291,6 +297,8 @@ class NodeProcess:
             bus.request_stop(stop.kind, f"{self.node}: {stop.reason}")
         elif stop.kind == "write_failed":
             bus.request_stop("write_failed", f"{self.node}: {stop.reason}")
+        elif stop.kind == "peer_lost" and guard.watch.silent:     # never heard: the third node cannot tell
+            bus.request_stop("peer_lost", f"{self.node}: {stop.reason}")
 
     def _loop(self, loop, bus, start) -> dict:
         from dualtele.transport.zenoh_bus import experiment_hash
@@ -299,7 +307,8 @@ class NodeProcess:
         n_ticks = cfg.timing.n_ticks
         guard, inbox, rec = loop.guard, loop.inbox, self.recorder
         n_events = 0
-        lost_seen: set[str] = set()
+        self.presence = presence = Presence(peers(node))
+        resync_ns = seconds_to_ns(cfg.timing.resync_after)
         peers_names = peers(node)
         epoch = start.epoch_ns
         st = LoopStats(n_ticks + loop.stop_ticks, epoch, Ts_ns)
@@ -313,9 +322,9 @@ class NodeProcess:
         k = 0
         while True:
             if stop and ramp_from is None:            # ramp out from this tick on
-                ramp_from = k
+                ramp_from = st.ran
                 loop.begin_stop(stop.reason or stop.kind)
-                self._tell_peers(bus)
+                self._tell_peers(bus, guard)
             if ramp_from is not None:
                 if not loop.ramping:
                     break
@@ -324,12 +333,16 @@ class NodeProcess:
             deadline = epoch + k * Ts_ns
             wait_until(deadline)
             t0 = mono()
+            if (k_now := resync(k, t0, epoch, Ts_ns, resync_ns, None if ramp_from is not None else n_ticks)) != k:
+                st.stall(k, k_now, t0)                # a stall: skip to the tick due now, never a burst
+                presence.stalled(k * Ts_ns, t0 - epoch)
+                self.log(f"{node}: stalled {(t0 - deadline) / 1e9:.3f} s at t = {k * Ts_ns / 1e9:.3f} s; "
+                         f"resynchronised to the clock, {k_now - k} ticks skipped")
+                k = k_now
             t_ns = t0 - epoch
-            alive = bus.alive
-            for p in peers_names:       # token gone (not after a clean finish): lost for good
-                if p not in alive and p not in lost_seen and p not in bus.done:
-                    lost_seen.add(p)
-                    guard.mark_lost(p)
+            asked = {bus.stop_request.get("from")} if bus.stop_request is not None else ()
+            for p in presence.newly_lost(t_ns, bus.alive, bus.done, asked):   # token gone, no word: lost for good
+                guard.mark_lost(p)
             why = loop.step(t_ns, t0)
             st.tick(k, t0, mono())
             if rec.error is not None and not stop:
@@ -340,14 +353,13 @@ class NodeProcess:
                 bus.request_stop("diverged", diverged)
             if len(guard.events) > n_events:
                 for ev in guard.events[n_events:]:
-                    self.log(f"{node}: safety: t = {ev['t_s']:.3f} s: " + (
-                        f"peer {ev['peer']} {ev['from']} -> {ev['to']}" if "peer" in ev else
-                        ("SAFE MODE (" + ev["why"] + ")" if ev["safe"] else "leaving safe mode, ramping in")))
+                    self.log(f"{node}: safety: {describe(ev)}")
                 n_events = len(guard.events)
             why = guard.stop_reason(t_ns)
             if why and not stop:
                 stop.set("peer_lost", why)
-            if bus.stop_request is not None and not stop:
+            if bus.stop_request is not None and not stop and not (
+                    bus.stop_request.get("kind") == "peer_lost" and guard.first_lost):   # our own loss decides
                 r = bus.stop_request
                 if r.get("kind") == "diverged":
                     diverged = r.get("reason")
@@ -368,6 +380,8 @@ class NodeProcess:
             "experiment_hash": experiment_hash(cfg),
             "ticks": int(st.ran),
             "ticks_planned": n_ticks + 1,
+            "ticks_skipped": int(st.skipped),          # after stalls (timing.resync_after), never run
+            "stalls": st.stall_stats(),
             "ramp_ticks": 0 if ramp_from is None else int(st.ran) - ramp_from,
             "t_end_s": st.t_end_s,
             "diverged": diverged,

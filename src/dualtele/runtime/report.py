@@ -59,13 +59,17 @@ def report(out: Path) -> dict:
         s = stats[n]
         nodes[n] = {"ticks": s["ticks"], "ticks_planned": s["ticks_planned"], "t_end_s": s["t_end_s"],
                     "exit": s.get("exit"), "stop": s.get("stop"), "start": s.get("start"),
-                    "bus": s.get("bus"), "peer_events": s.get("peer_events", []), **s["timing"]}
+                    "bus": s.get("bus"), "peer_events": s.get("peer_events", []), "stalls": s.get("stalls"),
+                    **s["timing"]}
     metrics["runner"] = {
         "kind": "realtime",
-        "complete": all(s["ticks"] == s["ticks_planned"] and not s.get("stop") for s in stats.values())
+        "complete": all(s["ticks"] + s.get("ticks_skipped", 0) == s["ticks_planned"] and not s.get("stop")
+                        for s in stats.values())
                     and diverged is None,
         "nodes": nodes,
     }
+    if any((s.get("stop") or {}).get("kind") == "peer_lost" for s in stats.values()):
+        metrics["stable"] = False          # cut short by a node's guard (a lost peer): no verdict of a whole run
     metrics["timing"] = {
         n: {"period_error_p50_s": nodes[n]["period_error_s"].get("p50"),
             "period_error_p99_s": nodes[n]["period_error_s"].get("p99"),
@@ -103,19 +107,26 @@ def summary(metrics: dict) -> str:
     def f(v, scale=1.0, fmt=".3g"):
         return "n/a" if v is None else format(v * scale, fmt)
     o = metrics["objectives"]
-    lines = [f"{'stable' if metrics['stable'] else 'UNSTABLE'}; x_s nrmse {f(o['x_s']['nrmse'])}, "
+    nodes = metrics.get("runner", {}).get("nodes", {})
+    lost = [v["exit"]["message"] for v in nodes.values() if (v.get("exit") or {}).get("code") == 6]
+    lines = [f"{'STOPPED EARLY' if lost else 'stable' if metrics['stable'] else 'UNSTABLE'}; "
+             f"x_s nrmse {f(o['x_s']['nrmse'])}, "
              f"F_e nrmse {f(o['F_e']['nrmse'])}, max|S| {f(metrics['sliding']['max_abs_S'])}"]
     for n, t in metrics.get("timing", {}).items():
         lines.append(f"  {n:5s} period error p50 {f(t['period_error_p50_s'], 1e3, '.3f')} ms, "
                      f"p99 {f(t['period_error_p99_s'], 1e3, '.3f')} ms, max {f(t['period_error_max_s'], 1e3, '.2f')} ms, "
                      f"deadline misses {t['deadline_misses']}")
-    nodes = metrics.get("runner", {}).get("nodes", {})
+    lines += [f"  stopped: {m}" for m in lost]
     late = {n: v["deadline_misses"] / v["ticks"] for n, v in nodes.items() if v.get("ticks")}
     if late and max(late.values()) > MISS_WARN:
         lines.append(f"  note: the loops missed up to {100 * max(late.values()):.0f}% of their deadlines; a late tick "
                      "sends its state late, which adds to that channel's delay, so this run may differ from the "
                      "lock-step runner: lower the rate, give each node a core, or use --rt-priority "
                      "(docs/multiprocess.md)")
+    for n, v in nodes.items():
+        if (v.get("stalls") or {}).get("count"):
+            lines.append(f"  note: {n} stalled {v['stalls']['count']} time(s) and resynchronised to the clock: "
+                         f"{v['stalls']['ticks_skipped']} ticks skipped, never replayed (timing.resync_after)")
     from dualtele.io.channels import channel_lines
     lines += channel_lines(metrics.get("channels", {}))
     return "\n".join(lines)

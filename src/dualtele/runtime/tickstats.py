@@ -1,6 +1,8 @@
-"""A node process's loop timing in bounded memory: every tick's start and end on the host
-clock go into a fixed block; the statistics at the end are the period, its error against Ts,
-the lateness against the deadline, the work per tick, and the deadline misses.
+"""A node process's loop timing in bounded memory: every tick's number, start and end on the
+host clock go into a fixed block; the statistics at the end are the period, its error against
+Ts, the lateness against the deadline, the work per tick, the deadline misses, and the stalls
+after which the loop resynchronised to the clock (runtime/pacing.py `resync`: the ticks it
+skipped, and the first few stalls with their time).
 
 While a run fits in one block (RAW_TICKS ticks: 65 s at 1 kHz, 11 min at 100 Hz) every
 statistic is exact (the percentiles are numpy's, over every tick). A longer run folds each
@@ -19,6 +21,7 @@ import numpy as np
 from dualtele.runtime.loopstats import stats as exact_stats
 
 RAW_TICKS = 1 << 16
+MAX_STALLS = 20                               # stalls listed one by one (all are counted)
 FOLD_TICKS = 1 << 12                          # ticks summarised per pass of a fold
 LO_S, HI_S, RATIO = 1e-8, 1e3, 1.005          # histogram range [s] and bin ratio
 N_BINS = int(math.ceil(math.log(HI_S / LO_S) / math.log(RATIO))) + 2     # + below LO, above HI
@@ -67,36 +70,54 @@ class LoopStats:
         size = min(n_ticks + 1, RAW_TICKS)
         self.starts = np.full(size, -1, dtype=np.int64)     # written now: no creeping RSS
         self.ends = np.full(size, -1, dtype=np.int64)
+        self.ks = np.full(size, -1, dtype=np.int64)         # the tick numbers (a stall skips some)
         self.epoch, self.Ts_ns = epoch_ns, Ts_ns
         self.ran = 0
         self.last_start = 0
         self.folded = 0                    # ticks already in the summaries
         self.misses = 0
+        self.skipped = 0                   # ticks skipped after stalls, never run
+        self.n_stalls = 0
+        self.stalls: list[dict] = []       # the first MAX_STALLS: {t_s, late_s, skipped}
         self.sums = {k: Summary() for k in ("period_error_s", "period_s", "lateness_s", "work_s")}
         self._prev_start: int | None = None
 
     def tick(self, k: int, start_ns: int, end_ns: int) -> None:
-        """Tick k (0, 1, 2, ... in order) started and ended at these host times."""
-        i = k - self.folded
+        """Tick k (increasing; after a stall some numbers are skipped) started and ended at
+        these host times."""
+        i = self.ran - self.folded
         if i == len(self.starts):
             self._fold(i)
             i = 0
         self.starts[i] = start_ns
         self.ends[i] = end_ns
+        self.ks[i] = k
         self.last_start = start_ns
-        self.ran = k + 1
+        self.ran += 1
+
+    def stall(self, k: int, k_now: int, now_ns: int) -> None:
+        """The loop, due to run tick k, found itself at `now_ns` and resynchronised to tick
+        k_now: the ticks k .. k_now - 1 are skipped."""
+        self.skipped += k_now - k
+        self.n_stalls += 1
+        if len(self.stalls) < MAX_STALLS:
+            self.stalls.append({"t_s": k * self.Ts_ns / 1e9,
+                                "late_s": (now_ns - self.epoch - k * self.Ts_ns) / 1e9, "skipped": k_now - k})
+
+    def stall_stats(self) -> dict:
+        return {"count": self.n_stalls, "ticks_skipped": self.skipped, "first": list(self.stalls)}
 
     def _fold(self, m: int) -> None:
         """Summarise the block's first m ticks (ticks folded .. folded + m - 1), FOLD_TICKS at a
         time: the temporaries stay small (a few 32 KB arrays, reused by the allocator), where
         one pass over a full block took ~4 MB of heap that the process kept."""
         for a in range(0, m, FOLD_TICKS):
-            self._fold_part(self.starts[a:min(m, a + FOLD_TICKS)], self.ends[a:min(m, a + FOLD_TICKS)])
+            b = min(m, a + FOLD_TICKS)
+            self._fold_part(self.starts[a:b], self.ends[a:b], self.ks[a:b])
 
-    def _fold_part(self, starts: np.ndarray, ends: np.ndarray) -> None:
+    def _fold_part(self, starts: np.ndarray, ends: np.ndarray, ks: np.ndarray) -> None:
         m = len(starts)
-        k = self.folded + np.arange(m, dtype=np.int64)
-        deadlines = self.epoch + k * self.Ts_ns
+        deadlines = self.epoch + ks * self.Ts_ns
         prev = starts[:-1] if self._prev_start is None else np.concatenate([[self._prev_start], starts[:-1]])
         periods = starts[len(starts) - len(prev):] - prev
         s = self.sums
@@ -119,7 +140,7 @@ class LoopStats:
         ran, Ts_ns = self.ran, self.Ts_ns
         if self.folded == 0:                 # the whole run is in the block: exact
             starts, ends = self.starts[:ran], self.ends[:ran]
-            deadlines = self.epoch + np.arange(ran, dtype=np.int64) * Ts_ns
+            deadlines = self.epoch + self.ks[:ran] * Ts_ns
             periods = np.diff(starts)
             return {"Ts_s": Ts,
                     "period_error_s": exact_stats(np.abs(periods - Ts_ns) / 1e9),

@@ -136,4 +136,11 @@ class SafetyGuard:
                                if self.first_lost else None)}
 
 
-__all__ = ["SafetyGuard", "OK", "STALE", "LOST"]
+def describe(ev: dict) -> str:
+    """One event of `SafetyGuard.events` as a log line."""
+    return f"t = {ev['t_s']:.3f} s: " + (
+        f"peer {ev['peer']} {ev['from']} -> {ev['to']}" if "peer" in ev else
+        ("SAFE MODE (" + ev["why"] + ")" if ev["safe"] else "leaving safe mode, ramping in"))
+
+
+__all__ = ["SafetyGuard", "describe", "OK", "STALE", "LOST"]
