@@ -18,7 +18,7 @@ MS = 1_000_000
 
 
 def test_watchdog_arrival_gaps():
-    w = Watchdog(["a", "b"], gap_s=0.1)
+    w = Watchdog(["a", "b"], gap_s=0.1, first_s=10.0)
     assert w.update(50 * MS, {}) == {}                       # within the start grace
     assert w.update(101 * MS, {"a": (60 * MS, None)}) == {"b": (OK, STALE)}   # b never sent
     ch = w.update(161 * MS, {"a": (60 * MS, None), "b": (150 * MS, None)})
@@ -33,6 +33,18 @@ def test_watchdog_arrival_gaps():
         {"a": (STALE, OK), "b": (OK, LOST)}
     assert w.update(402 * MS, {"b": (402 * MS, 402 * MS)}) == {"a": (OK, STALE)}   # fresh links do not revive b
     assert w.status["b"] == LOST                             # sticky
+
+
+def test_watchdog_a_peer_never_heard_from_is_lost_after_the_first_message_bound():
+    w = Watchdog(["a", "b"], gap_s=0.1, first_s=0.5)
+    # arrivals every tick, nothing released yet (a long delay): neither stale nor lost before the bound
+    assert w.update(500 * MS, {"a": (499 * MS, None), "b": (499 * MS, None)}) == {}
+    assert w.quiet_until({"a": (499 * MS, None), "b": (499 * MS, 499 * MS)}) == 500 * MS
+    # b's first message is released just before the bound passes; a never delivers
+    assert w.update(501 * MS, {"a": (500 * MS, None), "b": (500 * MS, 500 * MS)}) == {"a": (OK, LOST)}
+    assert w.silent == {"a"} and w.lost == {"a"}
+    assert w.update(900 * MS, {"a": (899 * MS, 899 * MS), "b": (899 * MS, 899 * MS)}) == {}   # sticky
+    assert w.status == {"a": LOST, "b": OK}
 
 
 def test_engagement_ramps_linearly_and_stays_bounded():
@@ -159,3 +171,59 @@ def test_garbage_from_a_peer_is_dropped_counted_and_never_used():
         col = "rx_m2_x_meas_x"
         assert np.max(np.abs(res.data[n][col])) < 1.0
         assert (res.data[n]["safe"] > 0).any()
+
+
+# ------------------------------------------------------------------ a channel that never delivers
+def test_a_channel_that_never_delivers_loses_the_peer(tmp_path):
+    """The issue's command: d1 = 10 s, longer than the 4 s run. Master 1 and the slave never hear
+    from each other: both call the other lost first_message_timeout after t = 0, hold safe
+    lost_hold, and the run stops, says why and exits 6; master 2 hears both and stays fine."""
+    import json
+
+    from mp_helpers import run_cli
+    out = tmp_path / "r"
+    r = run_cli(["run", SMOKE, "--set", "delays.d1=10", "--set", "output.figures=false", "--out", out,
+                 "--no-progress"], timeout=240)
+    assert r.returncode == 6, r.stdout
+    assert "STOPPED EARLY" in r.stdout and "stable" not in r.stdout.split("STOPPED EARLY")[0], r.stdout
+    assert "lost peer" in r.stdout and "safety.first_message_timeout = 2 s" in r.stdout, r.stdout
+    assert "Traceback" not in r.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["stable"] is False and m["runner"]["complete"] is False
+    s = m["safety"]
+    assert s["m1"]["status"]["slave"] == "lost" and s["slave"]["status"]["m1"] == "lost"
+    assert s["m1"]["never_heard"] == ["slave"] and s["slave"]["never_heard"] == ["m1"] and s["m2"]["never_heard"] == []
+    first = next(e for e in s["m1"]["events"] if e.get("to") == "lost")
+    assert first["t_s"] == pytest.approx(2.01)                      # the first tick after the 2 s bound
+    assert s["m1"]["safe_ticks"] == 31 and s["m2"]["safe_ticks"] == 0      # held 0.3 s, then stopped
+    assert m["duration_s"] == pytest.approx(2.31)
+
+
+def test_a_delay_just_under_the_first_message_bound_is_not_flagged():
+    cfg = smoke("delays.d1=1.99")            # its first message comes out of the delay line at t = 1.99 s
+    res = run(cfg)
+    s = res.metrics["safety"]
+    assert s["stop"] is None and res.metrics["runner"]["complete"] is not False
+    for n in ("m1", "m2", "slave"):
+        assert s[n]["never_heard"] == [] and "lost" not in s[n]["status"].values(), (n, s[n]["status"])
+    assert res.data["m1"]["rx_slave_seq"][res.data["m1"]["t"] < 1.99].max() == 0      # nothing before it
+    assert res.data["m1"]["t"][-1] == pytest.approx(cfg.timing.duration)
+
+
+PAPER_AND_NETWORK = sorted(str(p) for d in ("paper", "network") for p in (SMOKE.parent / d).glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", PAPER_AND_NETWORK, ids=lambda p: p.rsplit("/", 2)[-2] + "/" + p.rsplit("/", 1)[-1])
+def test_paper_and_network_configs_pass_the_first_message_bound_with_margin(path):
+    """Every channel of the paper's experiments and of configs/network/* delivers its first
+    message well within the default bound (at most 0.5 s: exp2/exp3's d3; the network
+    profiles ~0.12 s with losses): within half of it, and nobody is lost."""
+    cfg = load_config(path, ["timing.duration=2.5", "output.figures=false"])
+    bound = cfg.safety.first_message_timeout
+    res = run(cfg)
+    assert res.metrics["safety"]["stop"] is None
+    for n, d in res.data.items():
+        assert res.metrics["safety"][n]["never_heard"] == []
+        for col in (c for c in d if c.startswith("rx_") and c.endswith("_seq")):
+            first = d["t"][np.argmax(d[col] > 0)]
+            assert d[col].max() > 0 and first <= 0.5 * bound, (n, col, first)

@@ -340,9 +340,10 @@ class NodeProcess:
                          f"resynchronised to the clock, {k_now - k} ticks skipped")
                 k = k_now
             t_ns = t0 - epoch
-            asked = {bus.stop_request.get("from")} if bus.stop_request is not None else ()
-            for p in presence.newly_lost(t_ns, bus.alive, bus.done, asked):   # token gone, no word: lost for good
-                guard.mark_lost(p)
+            if ramp_from is None:      # token gone, no word: lost for good (in a stop ramp all are stopping)
+                asked = {bus.stop_request.get("from")} if bus.stop_request is not None else ()
+                for p in presence.newly_lost(t_ns, bus.alive, bus.done, asked):
+                    guard.mark_lost(p)
             why = loop.step(t_ns, t0)
             st.tick(k, t0, mono())
             if rec.error is not None and not stop:
