@@ -69,10 +69,11 @@ def undisturbed_run(tmp_path: Path, tag: str, overrides, config: Path) -> Path:
             codes = la.wait(timeout=80)
             log = "\n".join(la.log)
         assert codes == {"slave": 0, "m1": 0, "m2": 0}, log
-        episodes = {n: s["safety"]["episodes"] for n, s in read_stats(out).items()}
+        # a stall over timing.resync_after skips ticks: the run differs from lock-step as well
+        episodes = {n: s["safety"]["episodes"] + s["ticks_skipped"] for n, s in read_stats(out).items()}
         if not any(episodes.values()):
             return out
-        print(f"attempt {attempt}: safe episodes {episodes} (host stalls); repeating")
+        print(f"attempt {attempt}: safe episodes or skipped ticks {episodes} (host stalls); repeating")
     raise AssertionError(f"safe episodes in both attempts: {episodes}")
 
 

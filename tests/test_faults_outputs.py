@@ -125,7 +125,7 @@ def test_a_closed_log_pipe_does_not_kill_the_node(tmp_path):
     assert codes == {"slave": 0, "m1": 0, "m2": 0}, codes
     for n in ("m1", "m2", "slave"):
         s = stats(out, n)
-        assert s["exit"]["code"] == 0 and s["ticks"] == s["ticks_planned"], (n, s["exit"])
+        assert s["exit"]["code"] == 0 and s["ticks"] + s["ticks_skipped"] == s["ticks_planned"], (n, s["exit"])
         assert all(e.get("to") != "lost" for e in s["safety"]["events"]), s["safety"]["events"]
     log = (out / "m2.log").read_text()
     assert "m2: t = 5.0 s" in log and "m2: finished at t = 7.0" in log

@@ -262,17 +262,18 @@ def test_frozen_peer_goes_stale_and_the_run_resumes(tmp_path):
     assert la.p.returncode == 0, text
     m2 = check_outputs(out, "m2")
     s2 = stats(out, "m2")
-    assert s2["ticks"] == s2["ticks_planned"]          # it caught up and finished every tick
+    # it resynchronised to the clock after the freeze (over timing.resync_after): the missed
+    # ticks are skipped and counted, never replayed (tests/test_faults_stalls.py)
+    assert s2["ticks"] + s2["ticks_skipped"] == s2["ticks_planned"] and s2["ticks_skipped"] >= 0.8 * FREEZE_S / 0.01
     # m2's time series has one hole: its last tick before the freeze and its first after
     gaps = np.diff(m2["t"])
     i = int(np.argmax(gaps))
     t_last, t_back = m2["t"][i], m2["t"][i + 1]
     assert FREEZE_S - 0.05 <= t_back - t_last <= FREEZE_S + 0.3, (t_last, t_back)
-    assert s2["timing"]["deadline_misses"] >= 0.8 * FREEZE_S / 0.01
     delay = {"slave": 0.02, "m1": 0.08}                # smoke.yaml: d2 and d3
     for n in ("slave", "m1"):
         s = stats(out, n)
-        assert s["exit"]["code"] == 0 and s["ticks"] == s["ticks_planned"], s["exit"]
+        assert s["exit"]["code"] == 0 and s["ticks"] + s["ticks_skipped"] == s["ticks_planned"], s["exit"]
         ev = [e for e in s["safety"]["events"] if e.get("peer") == "m2"]
         assert all(e["to"] != "lost" for e in ev), ev           # the token never dropped
         # a host stall elsewhere in the run may have made its own short episode: take the

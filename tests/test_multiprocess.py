@@ -74,9 +74,10 @@ def test_smoke_launch(tmp_path):
     for n in ("m1", "m2", "slave"):
         t = m["timing"][n]
         assert t["period_error_p50_s"] is not None and t["deadline_misses"] >= 0
-        assert stats[n]["ticks"] == stats[n]["ticks_planned"] == 401
+        # a host stall over timing.resync_after skips ticks (counted, never replayed)
+        assert stats[n]["ticks"] + stats[n]["ticks_skipped"] == stats[n]["ticks_planned"] == 401
         data = read_timeseries(out / f"{n}.csv")
-        assert len(data["t"]) == 401 and np.isfinite(data["x_x"]).all()
+        assert len(data["t"]) == stats[n]["ticks"] and np.isfinite(data["x_x"]).all()
     cols = json.loads((out / "columns.json").read_text())
     assert set(cols) == {"m1", "m2", "slave"} and cols["slave"]["F_e_x"] == "N"
 
@@ -100,7 +101,7 @@ def test_start_order(tmp_path, order):
     assert f"{first}: waiting for" in log          # the first one said what it waited for
     stats = read_stats(out)
     for n in stats:
-        assert stats[n]["ticks"] == stats[n]["ticks_planned"]
+        assert stats[n]["ticks"] + stats[n]["ticks_skipped"] == stats[n]["ticks_planned"]
     check_channels(stats, SMOKE_DELAYS)
     # a common start: the first master message the slave used is one of the first few sent
     # (a master that started alone would have been ~100 ticks ahead after a 1 s gap)

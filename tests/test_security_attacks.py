@@ -109,7 +109,7 @@ def test_attacks_fail_against_the_default_security(tmp_path):
     assert "ATTACKER" not in outputs_text(out)
     st = read_stats(out)
     for n, s in st.items():
-        assert s["stop"] is None and s["ticks"] == s["ticks_planned"], (n, s["stop"])
+        assert s["stop"] is None and s["ticks"] + s["ticks_skipped"] == s["ticks_planned"], (n, s["stop"])
         assert s["bus"]["rejected"] == {}                   # nothing even reached the callbacks
         for p, d in s["safety"]["drops"].items():
             assert d.get("reordered", 0) < 5 and d.get("seq_jump", 0) == 0, (n, p, d)
@@ -166,7 +166,7 @@ def test_mtls_a_node_cannot_speak_for_another(tmp_path):
     assert "ATTACKER" not in outputs_text(out)
     st = read_stats(out)
     for n, s in st.items():
-        assert s["stop"] is None and s["ticks"] == s["ticks_planned"], (n, s["stop"])
+        assert s["stop"] is None and s["ticks"] + s["ticks_skipped"] == s["ticks_planned"], (n, s["stop"])
         for p, d in s["safety"]["drops"].items():
             assert d.get("reordered", 0) < 5 and d.get("seq_jump", 0) == 0, (n, p, d)
 
