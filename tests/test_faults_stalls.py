@@ -20,14 +20,60 @@ import numpy as np
 import pytest
 
 from dualtele.io.timeseries import read_timeseries
+from dualtele.runtime.pacing import resync
+from dualtele.runtime.presence import Presence
+from dualtele.runtime.tickstats import LoopStats
 from mp_helpers import transport_overrides
 from test_faults_processes import Launch, stats, wait_rows
 
-pytestmark = pytest.mark.multiprocess
 TS = 0.01                 # smoke.yaml
 RUN = ["output.figures=false", "limits.warmup=0.3"]
 
 
+MS = 1_000_000
+
+
+def test_resync_skips_to_the_tick_due_now_only_after_a_stall():
+    E, T, after = 10**12, 10 * MS, 50 * MS           # epoch, Ts = 10 ms, resync_after = 50 ms
+    assert resync(7, E + 7 * T + 3 * MS, E, T, after) == 7            # on time (3 ms late)
+    assert resync(7, E + 7 * T + 50 * MS, E, T, after) == 7           # a short delay is caught up
+    assert resync(7, E + 7 * T + 51 * MS, E, T, after) == 12          # 51 ms late: tick 12 is due
+    assert resync(7, E + 2_007 * MS, E, T, after) == 200              # a 2 s freeze: ticks 7..199 skipped
+    assert resync(7, E + 2_007 * MS, E, T, after, last=100) == 100    # never beyond the run's last tick
+    assert resync(7, E + 7 * T + 9 * MS, E, T, 0) == 7                # bound 0: skip only whole periods
+
+
+def test_loop_stats_count_the_skipped_ticks_and_judge_the_rest_by_their_own_deadlines():
+    T = 10 * MS
+    st = LoopStats(500, 0, T)
+    for k in range(10):
+        st.tick(k, k * T + MS, k * T + 2 * MS)
+    st.stall(10, 210, 210 * T + 4 * MS)              # tick 10 due at 0.1 s, the loop back at 2.104 s
+    for k in range(210, 220):
+        st.tick(k, k * T + MS, k * T + 2 * MS)
+    tm = st.timing(0.01)
+    assert st.ran == 20 and st.skipped == 200 and tm["deadline_misses"] == 0
+    assert tm["lateness_s"]["max"] == pytest.approx(1e-3)          # each tick against its own deadline
+    assert st.stall_stats() == {"count": 1, "ticks_skipped": 200,
+                                "first": [{"t_s": 0.1, "late_s": pytest.approx(2.004), "skipped": 200}]}
+
+
+def test_presence_waits_for_a_word_after_a_stall_then_names_it():
+    p = Presence(["m1", "slave"], grace_s=0.1)
+    assert p.newly_lost(1_000 * MS, {"m1"}, set()) == ["slave"]         # no stall: a gone token is lost at once
+    q = Presence(["m1", "slave"], grace_s=0.1)
+    q.stalled(1_000 * MS, 3_000 * MS)
+    assert q.newly_lost(3_001 * MS, set(), set()) == []                 # in the grace: not judged yet
+    assert q.newly_lost(3_050 * MS, set(), {"m1"}, ("slave",)) == []    # a finish and a stop request came
+    r = Presence(["m1", "slave"], grace_s=0.1)
+    r.stalled(1_000 * MS, 3_000 * MS)
+    assert r.newly_lost(3_001 * MS, set(), set()) == []
+    assert r.newly_lost(3_101 * MS, set(), {"m1"}) == ["slave"]         # no word from the slave: lost
+    assert "slave left while this node was stalled (2.000 s from t = 1.000 s)" in r.note()
+    assert q.note() == "" and p.note() == ""
+
+
+@pytest.mark.multiprocess
 @pytest.mark.timeout(120)
 def test_a_channel_that_never_delivers_loses_the_peer_in_processes(tmp_path):
     """d1 = 10 s (master 1 <-> slave never delivers in the 4 s run), d3 = 1.5 s (master 1 <->
@@ -99,6 +145,7 @@ def _check_resynchronised(out, freeze_s: float, frozen: float) -> dict:
     return s
 
 
+@pytest.mark.multiprocess
 @pytest.mark.timeout(150)
 def test_a_frozen_node_resynchronises_instead_of_replaying_its_ticks(tmp_path):
     """SIGSTOP master 2 for 2 s (longer than the Zenoh link lease, 1 s: its peers lose it and
@@ -114,6 +161,7 @@ def test_a_frozen_node_resynchronises_instead_of_replaying_its_ticks(tmp_path):
     assert "ticks skipped, never replayed" in text, text
 
 
+@pytest.mark.multiprocess
 @pytest.mark.timeout(150)
 def test_a_stop_that_reached_a_frozen_node_is_taken_for_a_stop(tmp_path):
     """Master 2 is frozen for 0.6 s (under the link lease) and the slave is interrupted (SIGINT)
