@@ -107,10 +107,12 @@ def _result(pk, r: int, with_metrics: bool, timing: dict):
     stop = None
     if stop_node >= 0:
         n = NODES[stop_node]
-        stop = (f"t = {t_last:.3f} s: {n}: stale peer data for {cfg.safety.lost_hold:g} s "
-                f"(safety.stale_gap {cfg.safety.stale_gap:g} s, safety.on_stale = stop)" if stop_kind == K.STOP_STALE else
-                f"t = {t_last:.3f} s: {n}: lost peer (nothing received within safety.first_message_timeout = "
-                f"{cfg.safety.first_message_timeout:g} s of t = 0); held safe, stopped")
+        if stop_kind == K.STOP_STALE:
+            stop = (f"t = {t_last:.3f} s: {n}: stale peer data for {cfg.safety.lost_hold:g} s "
+                    f"(safety.stale_gap {cfg.safety.stale_gap:g} s, safety.on_stale = stop)")
+        else:
+            stop = (f"t = {t_last:.3f} s: {n}: lost peer (nothing received within safety.first_message_timeout = "
+                    f"{cfg.safety.first_message_timeout:g} s of t = 0); held safe, stopped")
     if with_metrics:
         from dualtele.io.metrics import compute_metrics
         m = compute_metrics(data, cfg.limits.warmup, cfg.hash(), diverged, cfg.limits.saturation)
