@@ -95,7 +95,7 @@ def main() -> int:
         chans = st["channels"]
         report["nodes"][n] = {
             "exit": describe_exit(codes.get(n)),
-            "ticks": st["ticks"], "ticks_planned": st["ticks_planned"],
+            "ticks": st["ticks"], "ticks_planned": st["ticks_planned"], "ticks_skipped": st.get("ticks_skipped", 0),
             "memory_mb": g,
             "deadline_misses": st["timing"]["deadline_misses"],
             "lateness_p99_ms": st["timing"]["lateness_s"].get("p99", 0) * 1e3,
