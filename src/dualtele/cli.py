@@ -70,6 +70,8 @@ def cli(ctx: click.Context) -> None:
 def validate(config: Path, overrides: tuple[str, ...]) -> None:
     """Check CONFIG (and overrides) without running it."""
     cfg = load(config, overrides)
+    from dualtele.transport.credentials import check_credentials
+    check_credentials(cfg)                  # the key file or certificates it names, as a node reads them
     click.echo(f"{config}: ok ({cfg.name}, {cfg.timing.n_ticks} ticks at {1 / cfg.timing.Ts:g} Hz, "
                f"alpha={cfg.alpha}, d=({cfg.delays.d1}, {cfg.delays.d2}, {cfg.delays.d3}) s, hash {cfg.hash()})")
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from dualtele.cli import UserError, config_argument, load, user_errors
+from dualtele.config import ConfigError
 from dualtele.io.rundir import OutputError
 
 
@@ -47,14 +48,17 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
     from dualtele.io.rundir import check_writable, refuse_foreign
     from dualtele.runtime.logsink import LogSink
     from dualtele.runtime.realtime import CLI_NAMES, NodeProcess
+    from dualtele.transport.preflight import node_preflight
     from dualtele.viz.rerun_log import node_logger
 
     cfg = load(config, overrides)
+    creds = node_preflight(cfg, CLI_NAMES[name])    # credentials and ports, before anything is written
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
     refuse_foreign(out, overwrite)
     check_writable(out)
-    proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority)  # checks/clears this node's outputs
+    proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority,
+                       creds=creds)  # checks/clears this node's outputs
     # from here on every line (ours, click's, warnings, a traceback) goes to stderr and to
     # <node>.log, and a lost pipe or a full disk never stops the node (runtime/logsink.py)
     sink = LogSink(sys.__stderr__, out / f"{proc.node}.log")
@@ -77,7 +81,7 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
         sink(outcome.message)
         for p in sink.problems():
             sink(f"{proc.node}: log: {p}")
-    except OutputError as e:     # e.g. the folder became unwritable: a user error, exit 2
+    except (OutputError, ConfigError) as e:     # e.g. the folder became unwritable, a port taken since: exit 2
         sink(f"Error: {e}")
         code = 2
     except Exception:            # noqa: BLE001 - a bug: its traceback goes to the log too
@@ -111,6 +115,8 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     from dualtele.viz.rerun_log import RUN_ID_ENV, new_run_id, remove_recordings, spawn_viewer
 
     cfg = load(config, overrides)                       # fail early, once, on a bad config
+    from dualtele.transport.preflight import launch_preflight
+    launch_preflight(cfg)                               # credentials named, ports free: before anything
     prepare_run_dir(out, overwrite)
     if overwrite:
         remove_recordings(out)

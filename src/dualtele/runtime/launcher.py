@@ -10,15 +10,17 @@ writes its log into the run folder (`<node>.log`).
 
 Credentials per run (docs/security.md): unless the config names its own, the launcher makes a
 fresh secret (`security: password`) or a fresh CA and node certificates (`security: mtls`) in
-a private temporary folder, hands it to the three nodes as a `--set` override, and removes it
-when the nodes are gone; so on one machine nothing needs setting up, and no process without
-the run's credentials can join the run.
+memory and hands each node what it needs (the secret; its own certificate and key and the
+CA's certificate) through a pipe the node inherits (DUALTELE_CREDENTIALS_FD) and reads once at
+its start. Nothing of it is ever on disk, so nothing outlives the run whoever dies first (a
+SIGKILL of the launcher included), and the run's recorded `config.yaml` names no credential: a
+recorded config launched again gets fresh ones. On one machine nothing needs setting up, and
+no process without the run's credentials can join the run.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -29,6 +31,7 @@ from typing import Callable, Sequence
 
 from dualtele.entry import HELD
 from dualtele.runtime.parentwatch import ENV as PARENT_ENV
+from dualtele.transport.credentials import CRED_FD_ENV
 
 
 def cli_command(python: str = sys.executable) -> list[str]:
@@ -60,7 +63,9 @@ class Launcher:
         self.extra_args = list(extra_args)
         # the nodes watch this process and stop (ramped out, outputs written) the moment it dies
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(env or {})}
-        self.cred_dir: Path | None = None     # this run's credentials (made at the first start)
+        self.cred_mode: str | None = None     # this run's credentials, in memory (made at the first start)
+        self._secret: bytes | None = None
+        self._pems: dict | None = None
         self._creds_done = False
         self.procs: dict[str, subprocess.Popen] = {}
         self.lines: dict[str, list[str]] = {}
@@ -77,7 +82,7 @@ class Launcher:
         if self._creds_done:
             return
         self._creds_done = True
-        import tempfile
+        import secrets
 
         from dualtele.config import ConfigError, load_config
         try:
@@ -85,15 +90,24 @@ class Launcher:
         except ConfigError:
             return                  # the nodes say what is wrong with the config
         if tr.security == "password" and tr.keys is None:
-            from dualtele.transport.security import write_key_file
-            self.cred_dir = Path(tempfile.mkdtemp(prefix="dualtele-run-"))     # mode 0700
-            write_key_file(self.cred_dir / "keys.json")
-            self.overrides.append(f"transport.keys={self.cred_dir / 'keys.json'}")
+            self.cred_mode, self._secret = "password", secrets.token_bytes(32)
         elif tr.security == "mtls" and tr.certs is None:
-            from dualtele.transport.certs import make_certs
-            self.cred_dir = Path(tempfile.mkdtemp(prefix="dualtele-run-"))
-            make_certs(self.cred_dir / "certs")
-            self.overrides.append(f"transport.certs={self.cred_dir / 'certs'}")
+            from dualtele.transport.certs import cert_pems
+            self.cred_mode, self._pems = "mtls", cert_pems()
+
+    def _credentials_pipe(self, node: str) -> int | None:
+        """The read end of a pipe that holds `node`'s credentials (the write end is closed:
+        the node reads to the end), or None if the config names its own."""
+        if self.cred_mode is None:
+            return None
+        from dualtele.transport.credentials import launch_payload
+        data = launch_payload(self.cred_mode, node, self._secret, self._pems)
+        r, w = os.pipe()                  # ~100 bytes (a secret) to ~2 KiB (certificates): within a pipe's buffer
+        try:
+            os.write(w, data)
+        finally:
+            os.close(w)
+        return r
 
     def start(self, node: str, overrides: Sequence[str] = ()) -> subprocess.Popen:
         self.make_credentials()
@@ -101,12 +115,17 @@ class Launcher:
         # the child starts with SIGINT/SIGTERM blocked (a mask survives exec): a stop sent while
         # its interpreter still starts stays pending until dualtele.entry has its handlers in
         # place and unblocks them, instead of a KeyboardInterrupt traceback from the start-up
+        rfd = self._credentials_pipe(node)
+        env = self.env if rfd is None else {**self.env, CRED_FD_ENV: str(rfd)}
         old = signal.pthread_sigmask(signal.SIG_BLOCK, HELD)
         try:
             p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                 text=True, bufsize=1, start_new_session=True, env=self.env)
+                                 text=True, bufsize=1, start_new_session=True, env=env,
+                                 pass_fds=() if rfd is None else (rfd,))
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            if rfd is not None:
+                os.close(rfd)
         self.procs[node] = p
         self.lines[node] = []
         t = threading.Thread(target=self._pump, args=(node, p), daemon=True)
@@ -180,9 +199,6 @@ class Launcher:
                 pass
         for t in self._threads:
             t.join(timeout=2)
-        if self.cred_dir is not None and not self.running():
-            shutil.rmtree(self.cred_dir, ignore_errors=True)
-            self.cred_dir = None
 
     def __enter__(self) -> "Launcher":
         return self

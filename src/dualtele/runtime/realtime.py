@@ -118,10 +118,11 @@ class NodeOutcome:
 
 class NodeProcess:
     def __init__(self, cfg: Experiment, node: str, out_dir: Path, overwrite: bool = False,
-                 observers=(), log=None, rt_priority: int = 0):
+                 observers=(), log=None, rt_priority: int = 0, creds=None):
         if node not in NODES:
             raise ValueError(node)
         self.cfg, self.node = cfg, node
+        self.creds = creds                 # checked before anything is written (transport/credentials.py)
         self.rt_priority = rt_priority     # > 0: the loop thread runs SCHED_FIFO at this priority
         self.out = prepare_node_outputs(out_dir, node, overwrite)
         self.observers = list(observers)
@@ -189,7 +190,7 @@ class NodeProcess:
                 raise OutputError(str(e)) from None
             loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers,
                             measure_only=cfg.transport.impairment == "netem")
-            self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer)
+            self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer, creds=self.creds)
             loop.publish = bus.publish
             outcome = self._session(loop, bus, reserve)
         finally:
@@ -372,7 +373,7 @@ class NodeProcess:
             "t_end_s": st.t_end_s,
             "diverged": diverged,
             "stop": {"kind": stop.kind, "reason": stop.reason} if stop else None,
-            "start": {"same_clock": start.same_clock, "waited_s": start.waited_s,
+            "start": {"same_clock": start.same_clock, "waited_s": start.waited_s, "run_id": start.run_id,
                       "epoch_mono_ns": int(epoch)},   # t = 0 on this host's monotonic clock
             "timing": st.timing(cfg.timing.Ts),
             "channels": channel_stats(inbox),

@@ -26,17 +26,26 @@ def _write(path: Path, data: bytes, private: bool) -> None:
 
 def make_certs(out: Path, days: int = 365, nodes=NODES, overwrite: bool = False) -> list[Path]:
     """Write a CA and one certificate per node into `out`; returns the files written."""
-    from cryptography import x509
-    from cryptography.hazmat.primitives import hashes, serialization
-    from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
-
     out = Path(out)
     names = ["ca.pem", "ca.key"] + [f"{n}.{s}" for n in nodes for s in ("pem", "key")]
     clash = [n for n in names if (out / n).exists()]
     if clash and not overwrite:
         raise FileExistsError(f"{out}: already holds {clash[0]}; pass --overwrite to replace the certificates")
     out.mkdir(parents=True, exist_ok=True, mode=0o700)
+    pems = cert_pems(days, nodes)
+    for n in names:
+        _write(out / n, pems[n], private=n.endswith(".key"))
+    return [out / n for n in names]
+
+
+def cert_pems(days: int = 365, nodes=NODES) -> dict[str, bytes]:
+    """A CA and one certificate per node, in memory: file name -> PEM bytes (`launch` hands
+    each node its own pair through a pipe: nothing on disk)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
     now = datetime.datetime.now(datetime.timezone.utc)
     start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=days)
 
@@ -58,9 +67,7 @@ def make_certs(out: Path, days: int = 365, nodes=NODES, overwrite: bool = False)
                                        key_agreement=False, encipher_only=False, decipher_only=False), critical=True)
           .add_extension(x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key()), critical=False)
           .sign(ca_key, hashes.SHA256()))
-    written = [out / "ca.pem", out / "ca.key"]
-    _write(written[0], ca.public_bytes(serialization.Encoding.PEM), private=False)
-    _write(written[1], pem_key(ca_key), private=True)
+    pems = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM), "ca.key": pem_key(ca_key)}
     for n in nodes:
         k = ec.generate_private_key(ec.SECP256R1())
         c = (x509.CertificateBuilder().subject_name(name(n)).issuer_name(ca.subject).public_key(k.public_key())
@@ -72,18 +79,14 @@ def make_certs(out: Path, days: int = 365, nodes=NODES, overwrite: bool = False)
                             critical=False)
              .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False)
              .sign(ca_key, hashes.SHA256()))
-        _write(out / f"{n}.pem", c.public_bytes(serialization.Encoding.PEM), private=False)
-        _write(out / f"{n}.key", pem_key(k), private=True)
-        written += [out / f"{n}.pem", out / f"{n}.key"]
-    return written
+        pems[f"{n}.pem"] = c.public_bytes(serialization.Encoding.PEM)
+        pems[f"{n}.key"] = pem_key(k)
+    return pems
 
 
 def check_node_certs(certs: Path, node: str) -> tuple[Path, Path, Path]:
     """The CA certificate, the node's certificate and key in `certs`, checked: present, the key
     private to its owner, the certificate valid now and issued to `node`."""
-    from cryptography import x509
-    from cryptography.x509.oid import NameOID
-
     certs = Path(certs)
     ca, crt, key = certs / "ca.pem", certs / f"{node}.pem", certs / f"{node}.key"
     for p in (ca, crt, key):
@@ -92,10 +95,23 @@ def check_node_certs(certs: Path, node: str) -> tuple[Path, Path, Path]:
     if key.stat().st_mode & 0o077:
         raise ConfigError(f"transport.certs: {key}: readable by other users; `chmod 600 {key}`")
     try:
-        cert = x509.load_pem_x509_certificate(crt.read_bytes())
-        x509.load_pem_x509_certificate(ca.read_bytes())
-    except (OSError, ValueError) as e:
-        raise ConfigError(f"transport.certs: {certs}: unreadable certificate ({e})") from None
+        ca_pem, crt_pem = ca.read_bytes(), crt.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"transport.certs: {certs}: cannot read ({e.strerror})") from None
+    check_node_pems(ca_pem, crt_pem, node, str(crt))
+    return ca, crt, key
+
+
+def check_node_pems(ca_pem: bytes, crt_pem: bytes, node: str, where: str) -> None:
+    """The node's certificate (PEM) is one, issued to `node` and valid now; the CA's parses."""
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+    crt = where
+    try:
+        cert = x509.load_pem_x509_certificate(crt_pem)
+        x509.load_pem_x509_certificate(ca_pem)
+    except ValueError as e:
+        raise ConfigError(f"transport.certs: {where}: unreadable certificate ({e})") from None
     cn = [a.value for a in cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)]
     if cn != [node]:
         raise ConfigError(f"transport.certs: {crt}: issued to {cn}, not to {node!r}")
@@ -103,4 +119,3 @@ def check_node_certs(certs: Path, node: str) -> tuple[Path, Path, Path]:
     if not cert.not_valid_before_utc <= now <= cert.not_valid_after_utc:
         raise ConfigError(f"transport.certs: {crt}: not valid now (valid {cert.not_valid_before_utc:%Y-%m-%d} "
                           f"to {cert.not_valid_after_utc:%Y-%m-%d}); make new ones with `dualtele certs make`")
-    return ca, crt, key

@@ -1,8 +1,11 @@
 """The start agreement: all three nodes alive, the same experiment, one t = 0.
 
-Masters that see both peers alive say `ready` with their experiment hash (repeatedly); the
-slave, once it sees both masters alive and ready, picks t = 0 = now + start_lead on its
-monotonic clock and publishes it (repeatedly, until then). A master accepts a start only
+The slave announces a fresh nonce (`ready/slave`, repeatedly); masters that see both peers
+alive and know it say `ready` with their experiment hash, a fresh nonce of their own and the
+slave's (repeatedly); the slave, once it sees both masters alive and ready for its nonce,
+picks t = 0 = now + start_lead on its monotonic clock and publishes it with the three nonces
+(repeatedly, until then); the run id is their hash (transport/ctl.py). A master takes only a
+start that echoes its own nonce. A master accepts a start only
 while both its peers are alive, and only one whose t = 0 lies in a sane window: on the same
 host (same boot id) it uses the slave's epoch as is, if that is between 0.2 s ago and
 start_lead + 1 s ahead; on another host it uses arrival + the remaining lead (off by one
@@ -19,7 +22,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from dualtele.config import Experiment, to_plain
-from dualtele.transport.ctl import start_window
+from dualtele.transport.ctl import run_id, start_window
 
 
 class PeerTimeout(Exception):
@@ -36,6 +39,7 @@ class StartInfo:
     same_clock: bool        # True: the slave's monotonic clock is ours (one host)
     waited_s: float
     zenoh_peers: int = 0    # Zenoh peers connected to this session at the start
+    run_id: str = ""        # the three nodes' nonces of this start, hashed (transport/ctl.py)
 
 
 def experiment_hash(cfg: Experiment) -> str:
@@ -70,40 +74,48 @@ def rendezvous(bus, log: Callable[[str], None], should_stop: Callable[[], bool])
         missing = [p for p in bus.peers if p not in alive]
         ready = set(ready_hash)
         if node == "slave":
+            if epoch is None:
+                bus.put_ctl("ctl/ready/slave", {"hash": bus.hash, "nonce": bus.nonce})
             for p, h in ready_hash.items():
                 if h != bus.hash:
                     raise StartMismatch(f"{p} runs another experiment (config hash {h}, "
                                         f"the slave's is {bus.hash}) under session id {tr.session_id!r}")
             if epoch is None and not missing and {"m1", "m2"} <= ready:
                 epoch = now + lead_ns
-                bus.epoch_ns = epoch          # receipts from now on are stamped
+                with bus.lock:
+                    nonces = {"nonce": bus.nonce, "m1": bus.ready_nonce["m1"], "m2": bus.ready_nonce["m2"]}
+                rid = run_id(nonces["nonce"], nonces["m1"], nonces["m2"])
+                bus.begin_run(rid, epoch)          # receipts from now on are stamped
             if epoch is not None:
                 bus.put_ctl("ctl/start", {"epoch_ns": epoch, "remaining_ns": epoch - time.monotonic_ns(),
-                                          "boot_id": me_boot, "hash": bus.hash})
+                                          "boot_id": me_boot, "hash": bus.hash, **nonces})
                 if epoch - now < 60_000_000:      # the node loop paces the rest to t = 0
-                    return StartInfo(epoch, True, (now - t_begin) / 1e9, bus.zenoh_peers())
+                    return StartInfo(epoch, True, (now - t_begin) / 1e9, bus.zenoh_peers(), rid)
         else:
-            if not missing and not starts:
-                bus.put_ctl(f"ctl/ready/{node}", {"hash": bus.hash})
+            if not missing and not starts and bus.slave_nonce is not None:
+                bus.put_ctl(f"ctl/ready/{node}", {"hash": bus.hash, "nonce": bus.nonce,
+                                                  "slave_nonce": bus.slave_nonce})
             if starts:
                 body = starts[0][1]
                 if body["hash"] != bus.hash:
                     raise StartMismatch(f"the slave runs another experiment (config hash {body['hash']}, "
                                         f"{node}'s is {bus.hash}) under session id {tr.session_id!r}")
+                rid = run_id(body["nonce"], body["m1"], body["m2"])
                 if body["boot_id"] == me_boot:
                     good = [b for _, b in starts if start_window(b["epoch_ns"], now, lead_ns)]
                     if good:
-                        bus.epoch_ns = good[0]["epoch_ns"]
-                        return StartInfo(bus.epoch_ns, True, (now - t_begin) / 1e9, bus.zenoh_peers())
+                        rid = run_id(good[0]["nonce"], good[0]["m1"], good[0]["m2"])
+                        bus.begin_run(rid, good[0]["epoch_ns"])
+                        return StartInfo(bus.epoch_ns, True, (now - t_begin) / 1e9, bus.zenoh_peers(), rid)
                     bus.counters.rejected["ctl_window"] += len(starts)
                     with bus.lock:
                         bus.starts.clear()
                 else:
                     # another host: arrival + remaining lead, smallest over the repeats so far
                     ep = min(arr + b["remaining_ns"] for arr, b in starts)
-                    bus.epoch_ns = ep
+                    bus.begin_run(rid, ep)
                     if ep - now < 60_000_000:
-                        return StartInfo(ep, False, (now - t_begin) / 1e9, bus.zenoh_peers())
+                        return StartInfo(ep, False, (now - t_begin) / 1e9, bus.zenoh_peers(), rid)
         # progress messages
         waiting = missing or (["start agreement"] if node != "slave" else
                               [f"ready from {p}" for p in ("m1", "m2") if p not in ready] or ["t = 0"])

@@ -16,104 +16,26 @@ Three modes (`transport.security`; threat model in docs/security.md):
   own keys. For several machines: a node holds only its own private key.
 - ``none``. No authentication: debugging only; the node warns at start.
 
-Pure helpers except for the key file and the login dictionary (files with mode 0600).
+Where the credentials come from (key files, certificate folders, `launch`'s pipe):
+transport/credentials.py. Pure helpers, except the login dictionary (an anonymous memory file).
 """
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import hmac
-import json
 import os
-import secrets
-import tempfile
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from dualtele.config import ConfigError, Experiment, base_dir_of
+from dualtele.transport.credentials import (CRED_FD_ENV, Credentials, certs_path, check_credentials,  # noqa: F401
+                                            default_key_path, key_path, load_secret, node_credentials,
+                                            read_key_file, write_key_file)
 
 NODES = ("m1", "m2", "slave")
 TAG_SIZE = 16
-KEY_FILE_VERSION = 1
 WARN_NONE = ("transport.security is none: any process that reaches this node's ports can join the "
              "run and command the robots (debugging only; see docs/security.md)")
-
-
-def default_key_path() -> Path:
-    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
-    return Path(base) / "dualtele" / "keys.json"
-
-
-# ---------------------------------------------------------------- key files
-def write_key_file(path: Path, secret: bytes | None = None, exist_ok: bool = False) -> bool:
-    """Create a key file (mode 0600, atomically: a concurrent creator never sees half a file).
-    Returns False if it already existed (and `exist_ok`), raises FileExistsError otherwise."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    secret = secret if secret is not None else secrets.token_bytes(32)
-    text = json.dumps({"version": KEY_FILE_VERSION, "secret": secret.hex()}) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=".keys-", dir=path.parent)      # mkstemp: mode 0600
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        try:
-            os.link(tmp, path)           # fails if the file exists: first creator wins
-        except FileExistsError:
-            if not exist_ok:
-                raise
-            return False
-    finally:
-        os.unlink(tmp)
-    return True
-
-
-def read_key_file(path: Path) -> bytes:
-    path = Path(path)
-    try:
-        st = path.stat()
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"transport.keys: {path}: no such key file (make one with `dualtele keys init {path}`)") from None
-    except OSError as e:
-        raise ConfigError(f"transport.keys: {path}: cannot read ({e.strerror})") from None
-    if st.st_mode & 0o077:
-        raise ConfigError(f"transport.keys: {path}: readable by other users (mode {st.st_mode & 0o777:o}); "
-                          f"`chmod 600 {path}`, or make a new one with `dualtele keys init --force {path}`")
-    try:
-        d = json.loads(text)
-        secret = bytes.fromhex(d["secret"])
-        ok = d.get("version") == KEY_FILE_VERSION and len(secret) >= 16
-    except (ValueError, KeyError, TypeError):
-        ok = False
-    if not ok:
-        raise ConfigError(f"transport.keys: {path}: not a dualtele key file (make one with `dualtele keys init`)")
-    return secret
-
-
-def key_path(cfg: Experiment) -> Path:
-    k = cfg.transport.keys
-    if k is None:
-        return default_key_path()
-    p = Path(k).expanduser()
-    return p if p.is_absolute() or base_dir_of(cfg) is None else base_dir_of(cfg) / p
-
-
-def certs_path(cfg: Experiment) -> Path:
-    c = cfg.transport.certs
-    if c is None:
-        raise ConfigError("transport.certs: security mtls needs the nodes' certificates: make them with "
-                          "`dualtele certs make DIR` and set transport.certs=DIR (`launch` makes them per run)")
-    p = Path(c).expanduser()
-    return p if p.is_absolute() or base_dir_of(cfg) is None else base_dir_of(cfg) / p
-
-
-def load_secret(cfg: Experiment, log=None) -> bytes:
-    """The run's secret; the default key file is made on first use (one machine: no setup)."""
-    path = key_path(cfg)
-    if cfg.transport.keys is None and not path.exists():
-        if write_key_file(path, exist_ok=True) and log is not None:
-            log(f"made the key file {path} (transport.keys; copy it to run nodes on other machines)")
-    return read_key_file(path)
 
 
 # ---------------------------------------------------------------- derivations
@@ -125,9 +47,17 @@ def node_password(secret: bytes, node: str) -> str:
     return _derive(secret, f"dualtele/usrpwd/{node}").hex()
 
 
+def run_secret(secret: bytes, run_id: str) -> bytes:
+    """The key of one run: the secret mixed with the run id all three nodes agreed at the
+    start (transport/rendezvous.py; fresh nonces of all three), so that no tag made in one
+    run checks in another that uses the same key file."""
+    return _derive(secret, f"dualtele/run/{run_id}")
+
+
 @dataclass
 class Tagger:
-    """Per-message tags: MAC keys derived per (sender, key expression) from the run's secret."""
+    """Per-message tags: MAC keys derived per (sender, key expression) from a secret (the key
+    file's for the start agreement, `run_secret` for everything after it)."""
     secret: bytes
     _keys: dict = field(default_factory=dict)
 
@@ -143,28 +73,44 @@ class Tagger:
     def check(self, sender: str, key_expr: str, payload: bytes, tag: bytes | None) -> bool:
         return tag is not None and hmac.compare_digest(tag, self.tag(sender, key_expr, payload))
 
+    def for_run(self, run_id: str) -> "Tagger":
+        return Tagger(run_secret(self.secret, run_id))
+
 
 # ---------------------------------------------------------------- Zenoh settings
-def usrpwd_settings(secret: bytes, node: str, workdir: Path) -> dict:
-    """transport/auth/usrpwd of a node: its own login and the dictionary of all three
-    (written to `workdir`, mode 0600; Zenoh reads it when the session opens)."""
-    dict_file = Path(workdir) / "usrpwd.txt"
-    fd = os.open(dict_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as fh:
-        fh.write("".join(f"{n}:{node_password(secret, n)}\n" for n in NODES))
-    return {"user": node, "password": node_password(secret, node), "dictionary_file": str(dict_file)}
+def memfd(name: str, data: bytes, hold: list[int]) -> str:
+    """A path to `data` that is never on disk (an anonymous memory file of this process);
+    its descriptor goes to `hold`, for the caller to close once Zenoh has read it."""
+    fd = os.memfd_create(name, os.MFD_CLOEXEC)
+    hold.append(fd)
+    os.write(fd, data)
+    return f"/proc/self/fd/{fd}"
 
 
-def tls_settings(certs: Path, node: str) -> dict:
+def usrpwd_settings(secret: bytes, node: str, hold: list[int]) -> dict:
+    """transport/auth/usrpwd of a node: its own login and the dictionary of all three, in an
+    anonymous memory file (Zenoh reads it when the session opens; nothing on disk)."""
+    text = "".join(f"{n}:{node_password(secret, n)}\n" for n in NODES).encode()
+    return {"user": node, "password": node_password(secret, node),
+            "dictionary_file": memfd("dualtele-usrpwd", text, hold)}
+
+
+def tls_settings(creds: Credentials, node: str) -> dict:
     """transport/link/tls of a node: its certificate for both link directions, the run's CA,
-    client certificates required (mTLS). Names are not checked against addresses: every
-    certificate the CA signed is one of the three nodes, and the access rules bind each
-    common name to its keys."""
+    client certificates required (mTLS): files of a certificate folder, or the PEM text
+    `launch` handed over (given to Zenoh inline, base64: nothing on disk). Names are not
+    checked against addresses: every certificate the CA signed is one of the three nodes, and
+    the access rules bind each common name to its keys."""
+    common = {"enable_mtls": True, "verify_name_on_connect": False}
+    if creds.pems is not None:
+        b64 = {k: base64.b64encode(v.encode()).decode() for k, v in creds.pems.items()}
+        return {"root_ca_certificate_base64": b64["ca"], "listen_certificate_base64": b64["cert"],
+                "listen_private_key_base64": b64["key"], "connect_certificate_base64": b64["cert"],
+                "connect_private_key_base64": b64["key"], **common}
     from dualtele.transport.certs import check_node_certs
-    ca, crt, key = check_node_certs(certs, node)
+    ca, crt, key = check_node_certs(creds.certs, node)
     return {"root_ca_certificate": str(ca), "listen_certificate": str(crt), "listen_private_key": str(key),
-            "connect_certificate": str(crt), "connect_private_key": str(key), "enable_mtls": True,
-            "verify_name_on_connect": False}
+            "connect_certificate": str(crt), "connect_private_key": str(key), **common}
 
 
 def access_rules(pre: str) -> dict:

@@ -24,10 +24,11 @@ configured priority (REAL_TIME by default); see docs/multiprocess.md.
 
 from __future__ import annotations
 
+import os
 import queue
-import shutil
+import re
+import secrets
 import sys
-import tempfile
 import threading
 import time
 from collections import Counter
@@ -42,6 +43,7 @@ from dualtele.topology import NODES
 from dualtele.transport import ctl
 from dualtele.transport.inbox import Inbox
 from dualtele.transport.rendezvous import PeerTimeout, StartInfo, StartMismatch, experiment_hash, rendezvous
+from dualtele.transport.security import TAG_SIZE
 from dualtele.transport.zenoh_config import (KEY_ROOT, NODE_INDEX, connect_endpoints, listen_endpoints, prefix,
                                              zenoh_config)
 
@@ -51,6 +53,7 @@ __all__ = ["ZenohBus", "PeerTimeout", "StartMismatch", "StartInfo", "experiment_
 PRIORITIES = {"real_time": zenoh.Priority.REAL_TIME, "interactive_high": zenoh.Priority.INTERACTIVE_HIGH,
               "data_high": zenoh.Priority.DATA_HIGH, "data": zenoh.Priority.DATA}
 CONGESTION = {"drop": zenoh.CongestionControl.DROP, "block": zenoh.CongestionControl.BLOCK}
+RUN_ID_BYTES = 16           # a state attachment: the run id, then the tag (security password)
 PUBLISH_QUEUE = 64          # unsent messages the publisher thread may fall behind by (a host stall)
 
 
@@ -88,7 +91,8 @@ class ZenohBus:
     _pq = None              # the publisher thread's queue (transport.publisher: thread)
 
     def __init__(self, cfg: Experiment, node: str, inbox: Inbox,
-                 on_peer: Callable[[str, bool], None] | None = None, log: Callable[[str], None] | None = None):
+                 on_peer: Callable[[str, bool], None] | None = None, log: Callable[[str], None] | None = None,
+                 creds=None):
         self.cfg = cfg
         self.node = node
         self.inbox = inbox
@@ -103,11 +107,21 @@ class ZenohBus:
         self.stop_request: dict | None = None
         self.done: set[str] = set()      # peers that announced a clean finish (their token going is no loss)
         self.ready_hash: dict[str, str] = {}              # masters' ready (the slave's input)
+        self.ready_nonce: dict[str, str] = {}             # their nonces, echoing ours
         self.starts: list[tuple[int, dict]] = []          # the slave's start (the masters' input)
+        # the run binding (transport/ctl.py): our fresh nonce, the slave's as announced, the run id
+        self.nonce = secrets.token_hex(16)
+        self.slave_nonce: str | None = None
+        self.run_id: str | None = None
+        self.run_tagger = None           # security password: tags made with this run's key
+        self._run_att = b""              # the run id, first in every state attachment
+        self._alarmed: set[str] = set()
+        self._future_ns = int(cfg.safety.future_stamp * 1e9)
+        self.creds = creds
         self.lock = threading.Lock()
         self.changed = threading.Event()
         self.hash = experiment_hash(cfg)
-        self.tagger = None               # security password: tags every message
+        self.tagger = None               # security password: tags the start agreement's messages
         self.session = None
         self._objs: list = []
         self._lead_ns = int(cfg.transport.start_lead * 1e9)
@@ -116,22 +130,22 @@ class ZenohBus:
     def open(self) -> "ZenohBus":
         from dualtele.transport import security
         tr = self.cfg.transport
-        workdir = Path(tempfile.mkdtemp(prefix="dualtele-zenoh-"))     # mode 0700
+        if self.creds is None:
+            self.creds = security.node_credentials(self.cfg, self.node, self.log)
+        if tr.security == "password":
+            self.tagger = security.Tagger(self.creds.secret)
+        elif tr.security == "none":
+            self.log(f"{self.node}: WARNING: {security.WARN_NONE}")
+        hold: list[int] = []
         try:
-            secret = None
-            if tr.security == "password":
-                secret = security.load_secret(self.cfg, self.log)
-                self.tagger = security.Tagger(secret)
-            elif tr.security == "none":
-                self.log(f"{self.node}: WARNING: {security.WARN_NONE}")
-            zc = zenoh_config(self.cfg, self.node, secret, workdir)
+            zc = zenoh_config(self.cfg, self.node, self.creds, hold)
             try:
                 self.session = zenoh.open(zc)
             except zenoh.ZError as e:
-                raise ConfigError(f"transport: cannot open the Zenoh session for {self.node} "
-                                  f"(listen {listen_endpoints(tr, self.node)}): {e}") from None
+                raise ConfigError(open_problem(tr, self.node, str(e))) from None
         finally:
-            shutil.rmtree(workdir, ignore_errors=True)      # Zenoh has read the login dictionary
+            for fd in hold:              # Zenoh has read the login dictionary
+                os.close(fd)
         s = self.session
         self.state_key = f"{self.pre}/state/{self.node}"
         self.publisher = s.declare_publisher(
@@ -185,6 +199,28 @@ class ZenohBus:
         """Wait until all three nodes are alive and agree on t = 0 (transport/rendezvous.py)."""
         return rendezvous(self, log, should_stop)
 
+    def begin_run(self, run_id: str, epoch_ns: int) -> None:
+        """The agreed run: its key for the tags first, then the epoch (which opens the state
+        callbacks), so that no message is judged with the key of no run."""
+        if self.run_id != run_id:
+            self.run_id = run_id
+            if self.tagger is not None:
+                self.run_tagger = self.tagger.for_run(run_id)
+            self._run_att = bytes.fromhex(run_id)
+        self.epoch_ns = epoch_ns
+
+    def reject(self, reason: str) -> None:
+        """Count a refused message by reason; the first of each reason of the run binding and
+        the tags is also said in the log (an alarm: a replay, or a peer with other credentials)."""
+        self.counters.rejected[reason] += 1
+        if reason in ALARMS and reason not in self._alarmed:
+            self._alarmed.add(reason)
+            try:
+                self.log(f"{self.node}: security: dropped {ALARMS[reason]} ({reason}; counted in "
+                         f"{self.node}.stats.json bus.rejected)")
+            except Exception:            # logging never raises in a Zenoh callback
+                pass
+
     # ------------------------------------------------------------ state stream
     def publish(self, sender: str, payload: bytes, now_ns: int) -> None:
         q = self._pq
@@ -204,10 +240,11 @@ class ZenohBus:
 
     def _put(self, payload: bytes) -> None:
         try:
-            if self.tagger is None:
+            t = self.run_tagger
+            if t is None:
                 self.publisher.put(payload)
             else:
-                self.publisher.put(payload, attachment=self.tagger.tag(self.node, self.state_key, payload))
+                self.publisher.put(payload, attachment=self._run_att + t.tag(self.node, self.state_key, payload))
             self.counters.published += 1
         except zenoh.ZError:
             self.counters.publish_errors += 1
@@ -216,7 +253,7 @@ class ZenohBus:
         inbox = self.inbox
         mono = time.monotonic_ns
         key = f"{self.pre}/state/{peer}"
-        rejected = self.counters.rejected
+        n_att = RUN_ID_BYTES + TAG_SIZE
 
         def cb(sample) -> None:
             epoch = self.epoch_ns
@@ -224,10 +261,15 @@ class ZenohBus:
                 self.counters.foreign += 1
                 return
             payload = sample.payload.to_bytes()
-            if self.tagger is not None:
+            if self.tagger is not None:          # the run id, then the tag made with this run's key
                 att = sample.attachment
-                if not self.tagger.check(peer, key, payload, None if att is None else att.to_bytes()):
-                    rejected["state_tag"] += 1
+                att = b"" if att is None else att.to_bytes()
+                t = self.run_tagger
+                if t is None or (len(att) == n_att and att[:RUN_ID_BYTES] != self._run_att):
+                    self.reject("state_run")
+                    return
+                if not t.check(peer, key, payload, att[RUN_ID_BYTES:] if len(att) == n_att else None):
+                    self.reject("state_tag")
                     return
             inbox.deliver(peer, mono() - epoch, payload)
         return cb
@@ -256,32 +298,57 @@ class ZenohBus:
         try:
             c = ctl.parse(key[len(self.pre) + 1:], payload, self._lead_ns)
         except ctl.CtlRejected as e:
-            self.counters.rejected[f"ctl_{e.reason}"] += 1
+            self.reject(f"ctl_{e.reason}")
             return
         if c.sender == self.node:        # our own put, delivered to our own subscriber
             return
-        if self.tagger is not None:
+        body = c.body
+        in_run = c.kind in ("stop", "done")      # sent during the run: bound to it
+        if in_run and (self.run_id is None or body["run"] != self.run_id):
+            self.reject("ctl_run")
+            return
+        tagger = self.run_tagger if in_run else self.tagger
+        if tagger is not None:
             tag = None if attachment is None else attachment.to_bytes()
-            if not self.tagger.check(c.sender, key, payload, tag):
-                self.counters.rejected["ctl_tag"] += 1
+            if not tagger.check(c.sender, key, payload, tag):
+                self.reject("ctl_tag")
                 return
         if c.kind == "ready":
-            with self.lock:
-                self.ready_hash[c.sender] = c.body["hash"]
+            if c.sender == "slave":
+                if self.node != "slave":
+                    self.slave_nonce = body["nonce"]
+            elif self.node == "slave":
+                if body["slave_nonce"] != self.nonce:      # echoes no nonce of ours: not this start
+                    self.reject("ctl_run")
+                    return
+                with self.lock:
+                    self.ready_hash[c.sender] = body["hash"]
+                    self.ready_nonce[c.sender] = body["nonce"]
         elif c.kind == "start":
+            if self.node == "slave":
+                return
+            if body[self.node] != self.nonce:
+                self.reject("ctl_run")
+                return
             with self.lock:
-                self.starts.append((time.monotonic_ns(), c.body))
+                self.starts.append((time.monotonic_ns(), body))
         elif c.kind == "done":
             self.done.add(c.sender)
         elif c.kind == "stop":
+            epoch = self.epoch_ns
+            if epoch is None or not ctl.stop_time_ok(body["t_ns"], time.monotonic_ns() - epoch, self._lead_ns,
+                                                     self._future_ns):
+                self.reject("ctl_time")
+                return
             if self.stop_request is None:
-                self.stop_request = c.body
+                self.stop_request = body
         self.changed.set()
 
     def put_ctl(self, key: str, body: dict) -> None:
         full = f"{self.pre}/{key}"
         payload = ctl.encode({"from": self.node, **body})
-        att = None if self.tagger is None else self.tagger.tag(self.node, full, payload)
+        tagger = self.run_tagger if key.startswith(("ctl/stop/", "ctl/done/")) else self.tagger
+        att = None if tagger is None else tagger.tag(self.node, full, payload)
         try:
             self.session.put(full, payload, attachment=att, congestion_control=zenoh.CongestionControl.BLOCK,
                              priority=zenoh.Priority.INTERACTIVE_HIGH)
@@ -290,9 +357,34 @@ class ZenohBus:
 
     def announce_done(self) -> None:
         """Tell the peers this node finished its run normally (before its token goes)."""
-        self.put_ctl(f"ctl/done/{self.node}", {})
+        if self.run_id is not None:
+            self.put_ctl(f"ctl/done/{self.node}", {"run": self.run_id})
 
     def request_stop(self, kind: str, reason: str) -> None:
-        """Ask the peers to stop (sent a few times: it is cheap and must not be lost)."""
+        """Ask the peers to stop (sent a few times: it is cheap and must not be lost), naming
+        this run and the time of the request."""
+        if self.run_id is None or self.epoch_ns is None:
+            return
+        body = {"kind": kind, "reason": reason[:ctl.MAX_REASON], "run": self.run_id,
+                "t_ns": time.monotonic_ns() - self.epoch_ns}
         for _ in range(3):
-            self.put_ctl(f"ctl/stop/{self.node}", {"kind": kind, "reason": reason[:ctl.MAX_REASON]})
+            self.put_ctl(f"ctl/stop/{self.node}", body)
+
+
+ALARMS = {"state_run": "a state message of another run (a replay of a recorded run?)",
+          "state_tag": "a state message with a bad tag (a sender without this run's secret)",
+          "ctl_run": "a control message of another run or start (a replay of a recorded run?)",
+          "ctl_time": "a stop stamped outside this run",
+          "ctl_tag": "a control message with a bad tag (a sender without this run's secret)"}
+
+
+def open_problem(tr, node: str, err: str) -> str:
+    """One message for a session that does not open: a port in use, or Zenoh's own words
+    without its source paths."""
+    from dualtele.transport.ports import port_advice
+    m = re.search(r"bound to (\w+/\S+?:(\d+))", err)
+    if "Address already in use" in err:
+        ep, port = (m.group(1), int(m.group(2))) if m else (", ".join(listen_endpoints(tr, node)), 0)
+        return port_advice(tr, node, ep, port)
+    err = re.sub(r" at /\S+\.rs:\d+", "", err)
+    return f"transport: cannot open the Zenoh session for {node} (listen {listen_endpoints(tr, node)}): {err}"

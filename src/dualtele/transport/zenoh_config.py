@@ -42,10 +42,15 @@ def connect_endpoints(tr: Transport, node: str) -> list[str]:
     return [e for p in NODES if p != node for e in listen_endpoints(tr, p)]
 
 
-def zenoh_config(cfg: Experiment, node: str, secret: bytes | None = None, workdir: Path | None = None) -> zenoh.Config:
-    """The session config of `node`. `secret` (security password) and `workdir` (a private
-    folder for the login dictionary) come from the caller; mtls reads `transport.certs`."""
+def zenoh_config(cfg: Experiment, node: str, creds=None, hold: list[int] | None = None) -> zenoh.Config:
+    """The session config of `node`. `creds` (transport/credentials.py; read from the config
+    if None) gives the secret or the certificates; `hold` receives the descriptors of the
+    memory files Zenoh reads at open (the login dictionary), for the caller to close."""
     from dualtele.transport import security
+
+    if creds is None:
+        creds = security.node_credentials(cfg, node)
+    hold = [] if hold is None else hold
 
     tr = cfg.transport
     explicit = tr.model_fields_set
@@ -81,10 +86,8 @@ def zenoh_config(cfg: Experiment, node: str, secret: bytes | None = None, workdi
         put("transport/link/tx/lease", int(round(tr.lease * 1000)))
     # security is never left to a base file: the mode in the experiment decides
     if tr.security == "password":
-        if secret is None or workdir is None:
-            raise ValueError("security password needs the run's secret and a private folder")
-        put("transport/auth/usrpwd", security.usrpwd_settings(secret, node, workdir))
+        put("transport/auth/usrpwd", security.usrpwd_settings(creds.secret, node, hold))
     elif tr.security == "mtls":
-        put("transport/link/tls", security.tls_settings(security.certs_path(cfg), node))
+        put("transport/link/tls", security.tls_settings(creds, node))
         put("access_control", security.access_rules(prefix(tr)))
     return zc
