@@ -5,7 +5,7 @@ access rules of `security: mtls` and the message tags of `security: password` bi
 to its sender:
 
     ctl/ready/slave     {"from", "hash", "nonce"}                          the slave, before the start
-    ctl/ready/<m1|m2>   {"from", "hash", "nonce", "slave_nonce"}           masters, before the start
+    ctl/ready/<m1|m2>   {"from", "hash", "nonce", "slave_nonces"}          masters, before the start
     ctl/start           {"from": "slave", "epoch_ns", "remaining_ns", "boot_id", "hash",
                          "nonce", "m1", "m2"}                              the slave
     ctl/stop/<node>     {"from", "kind", "reason", "run", "t_ns"}           any node, during the run
@@ -13,7 +13,8 @@ to its sender:
 
 The run binding (docs/security.md, "replay across runs"): each node draws a fresh random
 nonce when it starts. The slave announces its own (`ready/slave`); a master's `ready` carries
-its nonce and echoes the slave's; the slave's start echoes both masters' nonces. Each side
+its nonce and echoes the slave's (the last MAX_ECHO announced: a replayed announcement cannot
+displace the genuine one); the slave's start echoes both masters' nonces. Each side
 believes only what echoes its own current nonce, so nothing recorded in an earlier run
 (same secret, same session id) takes part in a start. The run id is a hash of the three
 nonces (`run_id`); every stop and finish names it, a stop also its sender's experiment
@@ -37,6 +38,7 @@ MAX_BYTES = 1024
 MAX_REASON = 400
 HASH = re.compile(r"^[0-9a-f]{16}$")
 NONCE = re.compile(r"^[0-9a-f]{32}$")      # 16 random bytes; a run id has the same shape
+MAX_ECHO = 4                               # slave nonces a master's ready echoes
 KIND = re.compile(r"^[a-z_]{1,32}$")
 NODES = ("m1", "m2", "slave")
 I64 = 2**63
@@ -95,7 +97,10 @@ def parse(key: str, payload: bytes, start_lead_ns: int | None = None) -> Ctl:
         _str(body, "hash", HASH)
         _str(body, "nonce", NONCE)
         if sender != "slave":
-            _str(body, "slave_nonce", NONCE)
+            echo = body.get("slave_nonces")
+            if not isinstance(echo, list) or not 1 <= len(echo) <= MAX_ECHO or not all(
+                    isinstance(n, str) and NONCE.match(n) for n in echo):
+                raise CtlRejected("field", f"slave_nonces must be 1 to {MAX_ECHO} nonces")
     elif kind == "start":
         _str(body, "hash", HASH)
         _str(body, "boot_id")

@@ -92,9 +92,9 @@ def rendezvous(bus, log: Callable[[str], None], should_stop: Callable[[], bool])
                 if epoch - now < 60_000_000:      # the node loop paces the rest to t = 0
                     return StartInfo(epoch, True, (now - t_begin) / 1e9, bus.zenoh_peers(), rid)
         else:
-            if not missing and not starts and bus.slave_nonce is not None:
+            if not missing and not starts and bus.slave_nonces:
                 bus.put_ctl(f"ctl/ready/{node}", {"hash": bus.hash, "nonce": bus.nonce,
-                                                  "slave_nonce": bus.slave_nonce})
+                                                  "slave_nonces": list(bus.slave_nonces)})
             if starts:
                 body = starts[0][1]
                 if body["hash"] != bus.hash:

@@ -111,7 +111,7 @@ class ZenohBus:
         self.starts: list[tuple[int, dict]] = []          # the slave's start (the masters' input)
         # the run binding (transport/ctl.py): our fresh nonce, the slave's as announced, the run id
         self.nonce = secrets.token_hex(16)
-        self.slave_nonce: str | None = None
+        self.slave_nonces: list[str] = []                # the slave's, as announced (the last few)
         self.run_id: str | None = None
         self.run_tagger = None           # security password: tags made with this run's key
         self._run_att = b""              # the run id, first in every state attachment
@@ -315,10 +315,11 @@ class ZenohBus:
                 return
         if c.kind == "ready":
             if c.sender == "slave":
-                if self.node != "slave":
-                    self.slave_nonce = body["nonce"]
+                n = body["nonce"]
+                if self.node != "slave" and n not in self.slave_nonces:
+                    self.slave_nonces = (self.slave_nonces + [n])[-ctl.MAX_ECHO:]
             elif self.node == "slave":
-                if body["slave_nonce"] != self.nonce:      # echoes no nonce of ours: not this start
+                if self.nonce not in body["slave_nonces"]:      # echoes no nonce of ours: not this start
                     self.reject("ctl_run")
                     return
                 with self.lock:
