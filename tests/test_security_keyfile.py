@@ -49,14 +49,14 @@ def problems(tmp_path: Path) -> dict[str, tuple[str, str]]:
             "missing": (str(tmp_path / "none.json"), "no such key file"),
             "a folder": (str(tmp_path / "folder"), "is a folder"),
             "not JSON": (str(tmp_path / "text.json"), "not a dualtele key file"),
-            "empty": ("", "transport.keys: empty"),
+            "empty": ('""', "transport.keys: empty"),      # (`transport.keys=` alone is null: the default)
             "a symbolic link": (str(tmp_path / "link.json"), "symbolic link"),
             "another user's": (str(other_users_file(tmp_path)), "owned by")}
 
 
 def test_each_key_file_problem_is_one_message(tmp_path):
     for case, (value, words) in problems(tmp_path).items():
-        if value:
+        if not value.startswith('"'):
             with pytest.raises(ConfigError, match=words):
                 read_key_file(Path(value))
     p = tmp_path / "good.json"
@@ -64,14 +64,18 @@ def test_each_key_file_problem_is_one_message(tmp_path):
 
 
 @pytest.mark.parametrize("command", ["validate", "node", "launch"])
-def test_key_file_problems_end_before_anything_is_written(tmp_path, command):
+def test_key_file_problems_end_before_anything_is_written(tmp_path, command, monkeypatch):
     """In-process (click's runner) for every case; each gives exit 2 and its one message, and
     the run folder holds nothing: no config.yaml, no header-only CSV."""
+    def no_exit(code):                  # a node that got past its checks must not end pytest
+        raise SystemExit(code)
+    monkeypatch.setattr(os, "_exit", no_exit)
     for case, (value, words) in problems(tmp_path).items():
         out = tmp_path / f"out-{command}-{case.replace(' ', '_')}"
         args = {"validate": ["validate", str(SMOKE)], "node": ["node", "master1", str(SMOKE), "--out", str(out)],
                 "launch": ["launch", str(SMOKE), "--out", str(out)]}[command]
-        r = CliRunner().invoke(cli, [*args, "--set", f"transport.keys={value}"], catch_exceptions=True)
+        r = CliRunner().invoke(cli, [*args, "--set", f"transport.keys={value}", "--set", "transport.start_timeout=1",
+                                     "--set", f"transport.base_port={free_base_port()}"], catch_exceptions=True)
         assert r.exit_code == 2, (case, r.exit_code, r.output, r.exception)
         assert isinstance(r.exception, SystemExit), (case, r.exception)
         assert words in r.output and "Traceback" not in r.output, (case, r.output)
