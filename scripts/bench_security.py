@@ -78,9 +78,10 @@ def session_config(mode: str, role: str, port: int, work: Path) -> zenoh.Config:
     ep = f'["{proto}/127.0.0.1:{port}"]'
     c.insert_json5("listen/endpoints" if role == "pub" else "connect/endpoints", ep)
     if mode == "password":
-        c.insert_json5("transport/auth/usrpwd", json.dumps(security.usrpwd_settings(SECRET, node, work)))
+        c.insert_json5("transport/auth/usrpwd", json.dumps(security.usrpwd_settings(SECRET, node, [])))
     elif mode == "mtls":
-        c.insert_json5("transport/link/tls", json.dumps(security.tls_settings(work / "certs", node)))
+        creds = security.Credentials("mtls", certs=work / "certs")
+        c.insert_json5("transport/link/tls", json.dumps(security.tls_settings(creds, node)))
         c.insert_json5("access_control", json.dumps(security.access_rules("dualtele/bench")))
     return c
 

@@ -52,11 +52,11 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
     from dualtele.viz.rerun_log import node_logger
 
     cfg = load(config, overrides)
-    creds = node_preflight(cfg, CLI_NAMES[name])    # credentials and ports, before anything is written
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
     refuse_foreign(out, overwrite)
     check_writable(out)
+    creds = node_preflight(cfg, CLI_NAMES[name])    # credentials and port, before anything is written
     proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority,
                        creds=creds)  # checks/clears this node's outputs
     # from here on every line (ours, click's, warnings, a traceback) goes to stderr and to
@@ -115,9 +115,10 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     from dualtele.viz.rerun_log import RUN_ID_ENV, new_run_id, remove_recordings, spawn_viewer
 
     cfg = load(config, overrides)                       # fail early, once, on a bad config
-    from dualtele.transport.preflight import launch_preflight
-    launch_preflight(cfg)                               # credentials named, ports free: before anything
+    from dualtele.transport.preflight import check_ports, launch_preflight
+    launch_preflight(cfg)                               # the credentials it names, before anything
     prepare_run_dir(out, overwrite)
+    check_ports(cfg)                                    # the three listen ports are free
     if overwrite:
         remove_recordings(out)
     if (rerun_mode or cfg.rerun.mode) == "spawn":
