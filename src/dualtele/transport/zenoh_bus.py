@@ -13,9 +13,14 @@ receiver's experiment clock and hands it to the node's `Inbox`, whose per-channe
 inbox applies the admission rule (messages/admission.py) to what it releases.
 
 Security (transport/security.py, docs/security.md): with `security: password` the session
-logs in with the run's secret and every state and control message carries a tag in its
-attachment, checked here before anything else; with `mtls` Zenoh's TLS links and access rules
-do that job; `none` warns. Whatever is refused is counted in `counters.rejected` by reason.
+logs in with the secret and every state and control message carries a tag in its attachment,
+checked here before anything else; with `mtls` Zenoh's TLS links and access rules do that
+job; `none` warns. In every mode the messages are bound to the run (transport/ctl.py): the
+start agreement believes only what echoes this node's fresh nonce, a stop or finish must name
+this run (and a stop a time within it), and with `password` the tags after the start are made
+with the run's key and a state attachment begins with the run id. Whatever is refused is
+counted in `counters.rejected` by reason; the first of each reason of the run binding and the
+tags is said in the log.
 
 State publishers use congestion control DROP (a full queue never blocks the control loop; a
 dropped sample is superseded by the next one anyway), best-effort reliability, and the
