@@ -137,3 +137,21 @@ def test_a_port_taken_after_the_check_is_one_message_too(taken_port):
     msg = str(e.value)
     assert f"port {taken_port + 1} is already in use" in msg and "transport.base_port" in msg, msg
     assert ".rs:" not in msg
+
+
+def test_validate_checks_a_certificate_folder_as_a_machine_holds_it(tmp_path):
+    """mtls: a machine holds ca.pem and its own node's pair only; `validate` checks what is
+    there, `launch` (three local nodes) needs all three pairs."""
+    from dualtele.transport.certs import make_certs
+    from dualtele.transport.credentials import check_credentials
+    make_certs(tmp_path / "c")
+    for n in ("m1", "slave"):
+        for x in ("pem", "key"):
+            (tmp_path / "c" / f"{n}.{x}").unlink()
+    cfg = load_config(SMOKE, ["transport.security=mtls", f"transport.certs={tmp_path / 'c'}"])
+    assert "certificates in" in check_credentials(cfg)
+    with pytest.raises(ConfigError, match="m1.pem: missing"):
+        check_credentials(cfg, all_nodes=True)
+    os.chmod(tmp_path / "c" / "m2.key", 0o644)
+    with pytest.raises(ConfigError, match="readable by other users"):
+        check_credentials(cfg)

@@ -215,12 +215,14 @@ def node_credentials(cfg: Experiment, node: str, log=None) -> Credentials:
     from dualtele.transport.certs import check_node_certs, check_node_pems
     mode = cfg.transport.security
     fd = os.environ.pop(CRED_FD_ENV, None)
-    if fd is not None and mode != "none":
+    if fd is not None:
         try:
             fdn = int(fd)
         except ValueError:
             raise ConfigError(f"{CRED_FD_ENV}={fd!r}: not a descriptor") from None
         raw = _read_pipe(fdn)
+        if mode == "none":
+            return Credentials(mode)
         if mode == "password":
             return Credentials(mode, secret=_parse_secret(raw, f"{CRED_FD_ENV}={fd}"))
         try:
@@ -239,9 +241,11 @@ def node_credentials(cfg: Experiment, node: str, log=None) -> Credentials:
     return Credentials(mode)
 
 
-def check_credentials(cfg: Experiment) -> str:
-    """`validate`: the key file or certificates the config names, checked as a node would
-    (without making the default key file); returns what was checked."""
+def check_credentials(cfg: Experiment, all_nodes: bool = False) -> str:
+    """`validate` and `launch`: the key file or certificates the config names, checked as a
+    node would (without making the default key file); the certificates of every node present
+    in the folder (a machine holds only its own node's pair), of all three if `all_nodes`
+    (`launch`). Returns what was checked."""
     from dualtele.transport.certs import check_node_certs
     mode = cfg.transport.security
     if mode == "password":
@@ -254,7 +258,8 @@ def check_credentials(cfg: Experiment) -> str:
         if cfg.transport.certs is None:
             return "security mtls (`launch`: fresh certificates per run; `node` needs transport.certs)"
         certs = certs_path(cfg)
-        for n in NODES:
+        here = [n for n in NODES if any((certs / f"{n}.{x}").exists() for x in ("pem", "key"))]
+        for n in (NODES if all_nodes else here or NODES[:1]):
             check_node_certs(certs, n)
         return f"security mtls, certificates in {certs}"
     return "security none (debugging only)"

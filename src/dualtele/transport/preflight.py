@@ -32,4 +32,4 @@ def node_preflight(cfg: Experiment, node: str, log=None) -> Credentials:
 def launch_preflight(cfg: Experiment) -> None:
     """`dualtele launch`: the credentials the config names (none named: the launcher makes
     them per run); `check_ports` follows once the output folder is known to be fine."""
-    check_credentials(cfg)
+    check_credentials(cfg, all_nodes=True)
