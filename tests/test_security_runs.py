@@ -96,7 +96,8 @@ def test_a_recorded_run_replayed_into_the_next_one_is_dropped(tmp_path):
     r = rejected(st)
     print("run N+1 dropped", r, "; alarms:", [x for x in la.log if "security:" in x])
     assert r.get("state_run", 0) > 50 and r.get("ctl_run", 0) >= 3, r
-    assert "another run" in log and "asked to stop" not in log, log
+    assert "another run" in log and "(state_run;" in log and "(ctl_run;" in log, log
+    assert "asked to stop" not in log, log
     assert len({s["start"]["run_id"] for s in st.values()}) == 1
     assert st["slave"]["start"]["run_id"] != read_stats(out_n)["slave"]["start"]["run_id"]
 
