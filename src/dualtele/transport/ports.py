@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import random
+import re
 import socket
 import uuid
 
@@ -71,3 +72,14 @@ def port_advice(tr, node: str, endpoint: str, port: int) -> str:
            f"{tr.base_port})" if derived else f"choose another port in transport.listen.{node}")
     return (f"transport: {node} cannot listen on {endpoint}: port {port} is already in use (another run on "
             f"this machine?); {how}")
+
+
+def session_problem(tr, node: str, err: str, listen) -> str:
+    """One message for a Zenoh session that does not open: a port in use (taken after the
+    check), or Zenoh's own words without its Rust source paths."""
+    if "Address already in use" in err:
+        m = re.search(r"bound to (\w+/\S+?:(\d+))", err)
+        ep, port = (m.group(1), int(m.group(2))) if m else (", ".join(listen), 0)
+        return port_advice(tr, node, ep, port)
+    err = re.sub(r" at /\S+\.rs:\d+", "", err)
+    return f"transport: cannot open the Zenoh session for {node} (listen {list(listen)}): {err}"

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import os
 import queue
-import re
 import secrets
 import sys
 import threading
@@ -47,6 +46,7 @@ from dualtele.config import ConfigError, Experiment
 from dualtele.topology import NODES
 from dualtele.transport import ctl
 from dualtele.transport.inbox import Inbox
+from dualtele.transport.ports import session_problem
 from dualtele.transport.rendezvous import PeerTimeout, StartInfo, StartMismatch, experiment_hash, rendezvous
 from dualtele.transport.security import TAG_SIZE
 from dualtele.transport.zenoh_config import (KEY_ROOT, NODE_INDEX, connect_endpoints, listen_endpoints, prefix,
@@ -147,7 +147,7 @@ class ZenohBus:
             try:
                 self.session = zenoh.open(zc)
             except zenoh.ZError as e:
-                raise ConfigError(open_problem(tr, self.node, str(e))) from None
+                raise ConfigError(session_problem(tr, self.node, str(e), listen_endpoints(tr, self.node))) from None
         finally:
             for fd in hold:              # Zenoh has read the login dictionary
                 os.close(fd)
@@ -382,15 +382,3 @@ ALARMS = {"state_run": "a state message of another run (a replay of a recorded r
           "ctl_run": "a control message of another run or start (a replay of a recorded run?)",
           "ctl_time": "a stop stamped outside this run",
           "ctl_tag": "a control message with a bad tag (a sender without this run's secret)"}
-
-
-def open_problem(tr, node: str, err: str) -> str:
-    """One message for a session that does not open: a port in use, or Zenoh's own words
-    without its source paths."""
-    from dualtele.transport.ports import port_advice
-    m = re.search(r"bound to (\w+/\S+?:(\d+))", err)
-    if "Address already in use" in err:
-        ep, port = (m.group(1), int(m.group(2))) if m else (", ".join(listen_endpoints(tr, node)), 0)
-        return port_advice(tr, node, ep, port)
-    err = re.sub(r" at /\S+\.rs:\d+", "", err)
-    return f"transport: cannot open the Zenoh session for {node} (listen {listen_endpoints(tr, node)}): {err}"
