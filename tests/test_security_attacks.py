@@ -93,7 +93,9 @@ def launched_run(tmp_path, tag: str, extra=(), attackers=(), wait_s: float = 60)
 
 
 def everything(ov, **kw) -> dict:
-    return {"connect": endpoints(ov), "duration": 9.0, "victim": "m1", **kw}
+    # fast_retry: linked before the start agreement, so that (with `none`) it reads the run id
+    # off the start and its forged stop names the run (docs/security.md, "The run binding")
+    return {"connect": endpoints(ov), "duration": 9.0, "victim": "m1", "fast_retry": True, **kw}
 
 
 @pytest.mark.timeout(120)
@@ -127,9 +129,11 @@ def test_without_security_the_attacker_gets_in_and_the_checks_count(tmp_path):
     assert "security is none" in log                       # the warning at start
     assert seen[0]["peers_max"] >= 1 and seen[0]["state"] > 0
     st = read_stats(out)
-    # the forged stop (kind diverged) ended the run with the attacker's text
+    # the forged stop (kind diverged, naming the run id read off the start) ended the run with
+    # the attacker's text
+    assert seen[0]["run_id"] == st["slave"]["start"]["run_id"], (seen, st["slave"]["start"])
     assert any(s["stop"] and "ATTACKER" in (s["stop"]["reason"] or "") for s in st.values()), \
-        {n: s["stop"] for n, s in st.items()}
+        ({n: s["stop"] for n, s in st.items()}, seen)
     # impersonation of m1 with sequence numbers just ahead: genuine messages were dropped
     assert st["slave"]["safety"]["drops"]["m1"].get("reordered", 0) > 20
     # what the checks can judge without credentials
