@@ -55,7 +55,7 @@ def micro() -> dict:
     tag = t.tag("m1", key, p)
     rule = AdmissionRule(1_000_000, 100_000_000, 1_000_000_000)
     last = Accepted(999, 998_500_000, 998_000_000)
-    body = ctl.encode({"from": "slave", "kind": "diverged", "reason": "x" * 60})
+    body = ctl.encode({"from": "slave", "kind": "diverged", "reason": "x" * 60, "run": "0" * 32, "t_ns": 10**9})
     return {
         "codec_encode_decode_ns": per_call_ns(lambda: decode(encode("m1", 1000, 999_000_000, np.zeros(10)))),
         "tag_make_ns": per_call_ns(lambda: t.tag("m1", key, p)),
