@@ -41,7 +41,8 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
 
     Start the three in any order; each waits for the other two (transport.start_timeout)
     and they start together. Its log goes to stderr and to <out>/<node>.log. Exit: 0
-    finished, 2 config/output/key-file error or its port in use, 3 a peer never appeared, 4 stopped at a peer's request,
+    finished, 2 config/output/key-file error or its port in use, 3 a peer never appeared,
+    4 stopped at a peer's request,
     5 a peer runs another experiment, 6 lost a peer, 7 a file could not be written (disk
     full: the CSV keeps every complete row), 8 the launcher died, 128+N stopped by signal N
     (outputs written; every stop ramps the device out over safety.stop_ramp)."""
