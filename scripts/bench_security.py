@@ -55,7 +55,7 @@ def micro() -> dict:
     tag = t.tag("m1", key, p)
     rule = AdmissionRule(1_000_000, 100_000_000, 1_000_000_000)
     last = Accepted(999, 998_500_000, 998_000_000)
-    body = ctl.encode({"from": "slave", "kind": "diverged", "reason": "x" * 60})
+    body = ctl.encode({"from": "slave", "kind": "diverged", "reason": "x" * 60, "run": "0" * 32, "t_ns": 10**9})
     return {
         "codec_encode_decode_ns": per_call_ns(lambda: decode(encode("m1", 1000, 999_000_000, np.zeros(10)))),
         "tag_make_ns": per_call_ns(lambda: t.tag("m1", key, p)),
@@ -78,9 +78,10 @@ def session_config(mode: str, role: str, port: int, work: Path) -> zenoh.Config:
     ep = f'["{proto}/127.0.0.1:{port}"]'
     c.insert_json5("listen/endpoints" if role == "pub" else "connect/endpoints", ep)
     if mode == "password":
-        c.insert_json5("transport/auth/usrpwd", json.dumps(security.usrpwd_settings(SECRET, node, work)))
+        c.insert_json5("transport/auth/usrpwd", json.dumps(security.usrpwd_settings(SECRET, node, [])))
     elif mode == "mtls":
-        c.insert_json5("transport/link/tls", json.dumps(security.tls_settings(work / "certs", node)))
+        creds = security.Credentials("mtls", certs=work / "certs")
+        c.insert_json5("transport/link/tls", json.dumps(security.tls_settings(creds, node)))
         c.insert_json5("access_control", json.dumps(security.access_rules("dualtele/bench")))
     return c
 

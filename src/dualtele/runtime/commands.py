@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from dualtele.cli import UserError, config_argument, load, user_errors
+from dualtele.config import ConfigError
 from dualtele.io.rundir import OutputError
 
 
@@ -40,13 +41,15 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
 
     Start the three in any order; each waits for the other two (transport.start_timeout)
     and they start together. Its log goes to stderr and to <out>/<node>.log. Exit: 0
-    finished, 2 config/output error, 3 a peer never appeared, 4 stopped at a peer's request,
+    finished, 2 config/output/key-file error or its port in use, 3 a peer never appeared,
+    4 stopped at a peer's request,
     5 a peer runs another experiment, 6 lost a peer, 7 a file could not be written (disk
     full: the CSV keeps every complete row), 8 the launcher died, 128+N stopped by signal N
     (outputs written; every stop ramps the device out over safety.stop_ramp)."""
     from dualtele.io.rundir import check_writable, refuse_foreign
     from dualtele.runtime.logsink import LogSink
     from dualtele.runtime.realtime import CLI_NAMES, NodeProcess
+    from dualtele.transport.preflight import node_preflight
     from dualtele.viz.rerun_log import node_logger
 
     cfg = load(config, overrides)
@@ -54,7 +57,9 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
         raise OutputError(f"{out}: exists and is not a folder")
     refuse_foreign(out, overwrite)
     check_writable(out)
-    proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority)  # checks/clears this node's outputs
+    creds = node_preflight(cfg, CLI_NAMES[name])    # credentials and port, before anything is written
+    proc = NodeProcess(cfg, CLI_NAMES[name], out, overwrite, rt_priority=rt_priority,
+                       creds=creds)  # checks/clears this node's outputs
     # from here on every line (ours, click's, warnings, a traceback) goes to stderr and to
     # <node>.log, and a lost pipe or a full disk never stops the node (runtime/logsink.py)
     sink = LogSink(sys.__stderr__, out / f"{proc.node}.log")
@@ -77,7 +82,7 @@ def node(name: str, config: Path, overrides: tuple[str, ...], out: Path, overwri
         sink(outcome.message)
         for p in sink.problems():
             sink(f"{proc.node}: log: {p}")
-    except OutputError as e:     # e.g. the folder became unwritable: a user error, exit 2
+    except (OutputError, ConfigError) as e:     # e.g. the folder became unwritable, a port taken since: exit 2
         sink(f"Error: {e}")
         code = 2
     except Exception:            # noqa: BLE001 - a bug: its traceback goes to the log too
@@ -112,9 +117,12 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     from dualtele.viz.rerun_log import RUN_ID_ENV, new_run_id, spawn_viewer
 
     cfg = load(config, overrides)                       # fail early, once, on a bad config
+    from dualtele.transport.preflight import check_ports, launch_preflight
+    launch_preflight(cfg)                               # the credentials it names, before anything
     if note := recover(out):
         click.echo(f"launch: {note}", err=True)
     check_run_dir(out, overwrite)                       # refused here, before anything starts
+    check_ports(cfg)                                    # the three listen ports are free
     if (rerun_mode or cfg.rerun.mode) == "spawn":
         spawn_viewer(cfg)                               # one viewer; the nodes stream to it
     interrupted = []
