@@ -63,6 +63,10 @@ BAD = {
     "unknown": ("safety:\n  stale_gapp: 0.1\n", ["safety.stale_gapp", "unknown key"]),
     "range": ("safety:\n  stale_gap: -1\n", ["safety.stale_gap"]),
     "toplevel": ("- a\n- b\n", ["top level must be a mapping"]),
+    # YAML itself keeps the later value silently: alpha would be 0.9
+    "duplicate": ("alpha: 0.5\ntiming:\n  Ts: 0.01\nalpha: 0.9\n", ["duplicate key alpha (lines 1 and 4)"]),
+    "duplicate_nested": ("timing:\n  Ts: 0.01\n  duration: 2\n  Ts: 0.02\n",
+                         ["duplicate key timing.Ts (lines 2 and 4)"]),
 }
 
 
@@ -118,6 +122,25 @@ def test_bad_override(tmp_path):
     assert_user_error(r, "safety.on_stale")
     r = invoke("validate", SMOKE, None, "--set", "noequals")
     assert_user_error(r, "expected dotted.key=value")
+
+
+def test_duplicate_keys_elsewhere(tmp_path):
+    """A key given twice in a --set value, in a list's mapping, or in the config.yaml that
+    `report` reads, is refused naming it; a merge key (`<<`) may still be overridden."""
+    r = invoke("validate", SMOKE, None, "--set", "env={K_e: 1, K_e: 2}")
+    assert_user_error(r, "env.K_e is given twice")
+    cfg = write(tmp_path, "m1:\n operator:\n  force:\n   x:\n    kind: waypoints\n"
+                          "    points: [{t: 0, v: 1, t: 2}]\n")
+    assert_user_error(invoke("validate", cfg, None), "duplicate key m1.operator.force.x.points[0].t (lines 6 and 6)")
+    merged = write(tmp_path, "timing: &t {Ts: 0.01, duration: 1}\nlimits:\n  warmup: 0.1\n"
+                             "env:\n  <<: {K_e: 50, M_e: 5}\n  K_e: 80\n")
+    r = invoke("validate", merged, None)
+    assert r.exit_code == 0, r.output
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("name: x\nlimits: {warmup: 1}\nlimits: {warmup: 3}\n")
+    r = CliRunner().invoke(cli, ["report", str(run)])
+    assert_user_error(r, str(run / "config.yaml"), "duplicate key limits (lines 2 and 3)")
 
 
 @pytest.mark.timeout(60)

@@ -45,12 +45,52 @@ _Loader.add_implicit_resolver(
 MAX_DEPTH = 100   # deepest nesting of a config (the schema needs 5 levels)
 
 
+class DuplicateKey(yaml.YAMLError):
+    """A key given twice in one mapping (YAML would silently keep the later value)."""
+
+    def __init__(self, key: str, first_line: int, second_line: int):
+        super().__init__(f"duplicate key {key} (lines {first_line} and {second_line}): "
+                         f"a key may appear once per block; remove one")
+        self.key, self.first_line, self.second_line = key, first_line, second_line
+
+
+def _check_unique_keys(root: yaml.Node | None) -> None:
+    """Refuse a mapping that names a key twice, with the key's dotted path and both lines.
+    Iterative, each node visited once (an alias shares its anchor's node); merge keys (`<<`)
+    are exempt: overriding a merged key is what they are for."""
+    stack, seen = [(root, "")], set()
+    while stack:
+        node, path = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend((c, f"{path}[{i}]") for i, c in enumerate(node.value))
+        elif isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            for k, v in node.value:
+                if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                    name = f"{path}.{k.value}" if path else str(k.value)
+                    if (k.tag, k.value) in first:
+                        raise DuplicateKey(name, first[(k.tag, k.value)], k.start_mark.line + 1)
+                    first[(k.tag, k.value)] = k.start_mark.line + 1
+                    stack.append((v, name))
+                else:
+                    stack.append((v, path))
+
+
 def yaml_load(text: str) -> Any:
-    """Parse YAML; refuses absurd nesting (yaml.YAMLError) instead of exhausting the stack."""
+    """Parse YAML; refuses a key given twice in one mapping (DuplicateKey) and absurd nesting
+    (yaml.YAMLError) instead of exhausting the stack."""
+    loader = _Loader(text)
     try:
-        data = yaml.load(text, Loader=_Loader)
+        node = loader.get_single_node()
+        _check_unique_keys(node)
+        data = loader.construct_document(node) if node is not None else None
     except RecursionError:
         raise yaml.YAMLError("nested too deeply") from None
+    finally:
+        loader.dispose()
     if _depth(data) > MAX_DEPTH:
         raise yaml.YAMLError(f"nested more than {MAX_DEPTH} levels deep")
     return data
@@ -80,6 +120,8 @@ def parse_override(item: str) -> tuple[str, Any]:
         raise ConfigError(f"--set {item!r}: empty key")
     try:
         value = yaml_load(raw) if raw.strip() else None
+    except DuplicateKey as e:
+        raise ConfigError(f"--set {item!r}: {key}.{e.key} is given twice") from None
     except yaml.YAMLError as e:
         raise ConfigError(f"--set {item!r}: value is not valid YAML: {e}") from None
     return key, value
@@ -123,6 +165,8 @@ def read_yaml(path: Path) -> dict:
         raise ConfigError(f"{path}: cannot read: {e}") from None
     try:
         data = yaml_load(text)
+    except DuplicateKey as e:
+        raise ConfigError(f"{path}: {e}") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from dualtele.config import yaml_load
 from dualtele.io.chunkwriter import write_problem
 from dualtele.io.metrics import OBJECTIVES, compute_metrics
 from dualtele.io.rundir import OutputError, write_json_atomic
@@ -25,7 +26,10 @@ def _read_plain_config(out: Path) -> dict:
     p = out / "config.yaml"
     if not p.is_file():
         raise OutputError(f"{out}: no config.yaml: not a run folder written by the nodes")
-    return yaml.safe_load(p.read_text()) or {}
+    try:
+        return yaml_load(p.read_text()) or {}
+    except yaml.YAMLError as e:            # hand-edited: a duplicate key, a syntax error
+        raise OutputError(f"{p}: {e}") from None
 
 
 # the columns the metrics and the figures use (a long run's files are read only in part)
