@@ -1,8 +1,9 @@
 """The grid of a sweep: ``--vary KEY=SPEC`` axes, the points, and how a point's values are
 written to and read back from the CSV (the identity that resuming relies on).
 
-* KEY is a dotted config key (``env.K_e``, ``scheme``) or a shorthand (``d1``, ``d2``, ``d3``
-  for ``delays.d1`` ..., ``d`` for all three delays at once); SPEC is ``start:stop:step`` (stop included within float tolerance) or a
+* KEY is a dotted config key (``env.K_e``, ``scheme``) or a shortcut (``d1``, ``d2``, ``d3``
+  for ``delays.d1`` ..., ``d`` for all three delays at once: config/keys.py's table, which
+  ``--set`` takes too); SPEC is ``start:stop:step`` (stop included within float tolerance) or a
   list ``a,b,c`` (one value is a list of one).
 """
 
@@ -14,8 +15,7 @@ from dataclasses import dataclass
 
 import yaml
 
-SHORTHANDS = {"d1": "delays.d1", "d2": "delays.d2", "d3": "delays.d3"}
-LINKED = {"d": ("delays.d1", "delays.d2", "delays.d3")}       # one axis setting several keys
+from dualtele.config.keys import expand_key     # the shortcuts `--set` takes too
 
 
 class SweepError(ValueError):
@@ -59,7 +59,7 @@ def parse_vary(item: str) -> Axis:
         raise SweepError(f"--vary {item!r}: empty key")
     if not spec:
         raise SweepError(f"--vary {item!r}: no values")
-    key, *also = LINKED.get(label, (SHORTHANDS.get(label, label),))
+    key, *also = expand_key(label)          # `d`: one axis setting several keys
     if ":" in spec:
         parts = spec.split(":")
         if len(parts) != 3:

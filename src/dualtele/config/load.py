@@ -12,6 +12,7 @@ from pydantic import ValidationError
 
 from dualtele.config.base import ConfigError
 from dualtele.config.experiment import Experiment
+from dualtele.config.keys import expand_key, schema_keys, suggestion
 from dualtele.config.workspace import FieldProblem
 
 def _fmt_validation(e: ValidationError, source: str) -> str:
@@ -23,9 +24,21 @@ def _fmt_validation(e: ValidationError, source: str) -> str:
         if isinstance(found, FieldProblem):     # a whole-config check that knows its field
             loc, msg = ".".join(filter(None, (loc, found.loc))), found.msg
         if err["type"] == "extra_forbidden":
-            msg = "unknown key (not part of the schema)"
+            msg = "unknown key (not part of the schema)" + suggestion(_untagged(err["loc"]))
         lines.append(f"  {loc or '(top level)'}: {msg}")
     return f"{source}: invalid configuration:\n" + "\n".join(lines)
+
+
+def _untagged(loc: tuple) -> str:
+    """The dotted key as written, without the tags pydantic puts in the location of a block
+    chosen by its `kind` (`m1.operator.force.x.sine.amplitud` -> `m1.operator.force.x.amplitud`)."""
+    parts = [str(p) for p in loc]
+    known = set(schema_keys())
+    out: list[str] = []
+    for p in parts[:-1]:
+        if ".".join(out + [p]) in known:
+            out.append(p)
+    return ".".join(out + parts[-1:])
 
 
 class _Loader(yaml.SafeLoader):
@@ -198,7 +211,8 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
     data = copy.deepcopy(data)
     for item in overrides:
         k, v = parse_override(item)
-        set_dotted(data, k, v)
+        for key in expand_key(k):            # a shortcut (`d1`, `d`) as `--vary` takes it
+            set_dotted(data, key, v)
     cfg = build_config(data, str(path), path.parent.resolve())
     cfg._base_dir = path.parent.resolve()
     return cfg
