@@ -46,3 +46,41 @@ def test_unknown_key_far_from_any_gets_no_guess(tmp_path):
     cfg.write_text("name: x\nzzqqxx: 1\n")
     r = CliRunner().invoke(cli, ["validate", str(cfg)])
     assert r.exit_code == 2 and "zzqqxx: unknown key" in r.output and "did you mean" not in r.output, r.output
+
+
+def test_passivity_writes_a_figure_only_where_asked(tmp_path, monkeypatch):
+    """Without --plot nothing is written (it used to drop <config>-passivity.png into the
+    current folder); with --plot/--figure the PNG is where it was asked for."""
+    monkeypatch.chdir(tmp_path)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("name: p\ndelays: {d1: 0.4, d2: 0.2, d3: 0.5}\n")
+    r = CliRunner().invoke(cli, ["passivity", str(cfg)])
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.yaml"]
+    assert "figure: none" in r.output
+    fig = tmp_path / "figs" / "p.png"
+    r = CliRunner().invoke(cli, ["passivity", str(cfg), "--figure", str(fig)])
+    assert r.exit_code == 0, r.output
+    assert fig.stat().st_size > 1000 and f"figure: {fig}" in r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.yaml", "figs"]
+
+
+@pytest.mark.timeout(240)
+def test_compare_prints_a_narrow_table_and_names_the_full_one(tmp_path):
+    """The terminal gets the key columns in lines that fit a terminal; compare.md, which the
+    last line names, has the full table (every objective, forces, energies)."""
+    out = tmp_path / "cmp"
+    r = CliRunner().invoke(cli, ["compare", str(SMOKE), "--schemes", "paper,direct", "--out", str(out),
+                                 "--no-free-response", "--no-progress", "--set", "timing.duration=1",
+                                 "--set", "output.figures=false"])
+    assert r.exit_code == 0, r.output
+    lines = r.output.strip().splitlines()
+    assert all(len(line) <= 100 for line in lines[:-1]), lines
+    assert lines[0].split() == ["scheme", "free", "response", "(1/s)", "within", "limits", "NRMSE", "x_s",
+                                "NRMSE", "F_e", "peak", "F_e", "[N]"]
+    assert [ln.split()[0] for ln in lines[1:3]] == ["paper", "direct"]
+    assert "|" not in r.output
+    assert str(out / "compare.md") in lines[-1]
+    full = (out / "compare.md").read_text()
+    head = next(ln for ln in full.splitlines() if ln.startswith("| scheme"))
+    assert head.count("|") - 1 == 14

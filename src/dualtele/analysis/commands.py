@@ -23,17 +23,13 @@ def _json(obj) -> str:
     return json.dumps(fix(obj), indent=1)
 
 
-def _plot_path(config: Path, given: Path | None, suffix: str) -> Path:
-    return given if given is not None else Path(f"{config.stem}-{suffix}.png")
-
-
 @click.command()
 @config_argument
 @click.option("--w-min", type=float, default=None, help="lowest frequency [rad/s] (default 1e-3)")
 @click.option("--w-max", type=float, default=None, help="highest frequency [rad/s] (default pi/Ts, the Nyquist frequency)")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="PNG of the min eigenvalue against frequency (default ./<config>-passivity.png)")
-@click.option("--no-plot", is_flag=True, help="do not write the figure")
+@click.option("--plot", "--figure", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="write a PNG of the min eigenvalue against frequency here (default: no figure)")
+@click.option("--no-plot", is_flag=True, hidden=True, help="no figure (the default; kept for old scripts)")
 @click.option("--json", "as_json", is_flag=True, help="print the result as JSON")
 @user_errors
 def passivity(config: Path, overrides, w_min, w_max, plot_path, no_plot, as_json) -> None:
@@ -49,8 +45,8 @@ def passivity(config: Path, overrides, w_min, w_max, plot_path, no_plot, as_json
         raise UserError(f"frequency band must satisfy 0 < --w-min < --w-max, got [{w_min}, {w_max}] rad/s")
     res = P.analyse(p, w_min, w_max)
     fig = None
-    if not no_plot:
-        fig = _plot_path(config, plot_path, "passivity")
+    if plot_path is not None and not no_plot:      # only where asked: never into the current folder unasked
+        fig = plot_path
         try:
             fig.parent.mkdir(parents=True, exist_ok=True)
             P.plot(res, fig, cfg.name)
@@ -71,8 +67,7 @@ def passivity(config: Path, overrides, w_min, w_max, plot_path, no_plot, as_json
     click.echo("  positive real on the whole axis: no, for any impedances and alpha:")
     for o in res.obstructions:
         click.echo(f"    - {o}")
-    if fig:
-        click.echo(f"  figure: {fig}")
+    click.echo(f"  figure: {fig}" if fig else "  figure: none (--plot FILE.png draws the min eigenvalue against w)")
 
 
 BELIEVE = ("the sampled-data verdict is the one to believe for the running system: it is the exact linearisation "
@@ -250,9 +245,30 @@ def compare(config: Path, overrides, schemes, out, overwrite, workers, no_free_r
     if as_json:
         click.echo(_json({k: v for k, v in summary.items() if k != "table_markdown"}))
         return
-    click.echo(summary["table_markdown"])
+    click.echo(_narrow_table(summary))
     click.echo(f"{out}: {len(names)} schemes in {summary['wall_s']:.1f} s on {summary['workers']} processes; "
-               f"compare.md, compare.json, {len(summary['figures'])} figures")
+               f"the full table (every objective, forces, energies) in {summary['table']}, compare.json, "
+               f"{len(summary['figures'])} figures")
+
+
+def _narrow_table(summary: dict) -> str:
+    """The few key columns of the comparison, aligned for a terminal (compare.md has them all)."""
+    def g(v) -> str:
+        return "-" if v is None else f"{v:.3g}"
+    head = ("scheme", "free response (1/s)", "within limits", "NRMSE x_s", "NRMSE F_e", "peak F_e [N]")
+    rows, failed = [], []
+    for name in summary["schemes"]:
+        e = summary["results"][name]
+        if "error" in e:
+            failed.append(f"{name}: failed: {e['error']}")
+            continue
+        fr = e.get("free_response")
+        rate = "-" if not fr else fr["verdict"] + ("" if fr["growth_rate"] is None else f" ({fr['growth_rate']:+.3f})")
+        rows.append((name, rate, "yes" if e["within_limits"] else "no", g(e["nrmse"]["x_s"]), g(e["nrmse"]["F_e"]),
+                     g(e["peak_force_N"]["F_e"])))
+    w = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(r)).rstrip() for r in [head, *rows]]
+    return "\n".join(lines + failed)
 
 
 def register(cli) -> None:
