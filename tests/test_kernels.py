@@ -62,16 +62,20 @@ def test_the_uncompiled_source_computes_the_same_run(tmp_path):
 @pytest.mark.timeout(300)
 def test_the_kernel_cache_lives_outside_the_package_and_is_reused(tmp_path):
     """A fresh cache folder fills on the first run (so a read-only installation still
-    caches: nothing is written beside the sources) and the second run adds nothing."""
+    caches: nothing is written beside the sources) and the second run adds nothing. The
+    first run says on stderr that it compiles, and then how long it took; the second, which
+    loads the kernels, says nothing of it."""
     cache = tmp_path / "cache"
     env = {"DUALTELE_CACHE_DIR": str(cache)}
-    first, _ = _run_subprocess(tmp_path, env, "first")
+    first, err1 = _run_subprocess(tmp_path, env, "first")
+    _assert_compile_notice(err1, cached=True)
     files = sorted(p.relative_to(cache) for p in cache.rglob("*") if p.is_file())
     assert any(str(f).endswith(".nbi") for f in files) and any(str(f).endswith(".nbc") for f in files)
     assert len({f.parts[0] for f in files}) == 1            # one folder: the sources' fingerprint
     second, err = _run_subprocess(tmp_path, env, "second")
     assert sorted(p.relative_to(cache) for p in cache.rglob("*") if p.is_file()) == files
     assert "compile at every start" not in err
+    assert "compil" not in err, err
     _assert_same_run(first, second, 0.0)
 
 
@@ -79,6 +83,19 @@ def test_the_kernel_cache_lives_outside_the_package_and_is_reused(tmp_path):
 def test_nowhere_to_cache_still_runs_and_says_so(tmp_path):
     _, err = _run_subprocess(tmp_path, {"DUALTELE_CACHE_DIR": "/dev/null/cache"}, "nocache")
     assert "compile at every start" in err
+    _assert_compile_notice(err, cached=False)
+
+
+def _assert_compile_notice(err: str, cached: bool) -> None:
+    """One line before the compile (what, about how long, where it is cached) and one after it
+    with the seconds, in that order, each once."""
+    import re
+    lines = err.splitlines()
+    start = [i for i, ln in enumerate(lines) if ln.startswith("dualtele: compiling the control kernels")]
+    done = [i for i, ln in enumerate(lines) if re.fullmatch(r"dualtele: kernels compiled in \d+\.\d s", ln)]
+    assert len(start) == 1 and len(done) == 1 and start[0] < done[0], err
+    assert re.search(r"typically \d+-\d+ s", lines[start[0]]) and ("cached in" in lines[start[0]]) == cached, err
+    assert float(lines[done[0]].split()[-2]) > 0
 
 
 def test_pinocchio_dynamics_compute_what_the_closed_form_does():

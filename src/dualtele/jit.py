@@ -12,6 +12,11 @@ any edit to any of them starts a fresh cache. The folder is `$DUALTELE_CACHE_DIR
 `$XDG_CACHE_HOME/dualtele/kernels` (default `~/.cache/...`), so a read-only installation
 still caches; where no folder is writable, the kernels compile at every start (a warning
 says so). `NUMBA_CACHE_DIR`, if set, takes the place of the default root.
+
+A cold cache costs a compile of tens of seconds (README), which used to pass in silence: the first
+kernel that has to be compiled (numba's "numba:compile" event fires on a cache miss only)
+prints one line to stderr saying so, and `compile_finished()`, which the runners call once
+their kernels are loaded, prints the seconds it took. Loading from the cache prints nothing.
 """
 
 from __future__ import annotations
@@ -19,9 +24,11 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+import time
 from pathlib import Path
 
 import numba
+from numba.core import event as numba_event
 
 PACKAGE = Path(__file__).resolve().parent
 KERNEL_PACKAGES = ("control", "devices", "estimation", "safety", "nodes", "messages", "network", "batch")
@@ -76,6 +83,56 @@ CACHE_DIR = None if DISABLED else cache_dir()
 if CACHE_DIR is None and not DISABLED:
     print("dualtele: no writable folder for the compiled kernels' cache (set DUALTELE_CACHE_DIR); "
           "they compile at every start", file=sys.stderr)
+
+
+# a cold compile's time as measured on 2 cores (README: the ranges and the load they were measured at)
+COMPILE_S = "typically 15-40 s, a sweep's batched kernel about a minute"
+
+
+def _stderr():
+    """The process's own stderr: a command's captured output (`--json` in a test's runner)
+    must not depend on whether the cache was warm."""
+    return sys.__stderr__ or sys.stderr
+
+
+class _CompileNotice(numba_event.Listener):
+    """Announces the first kernel compile after a quiet spell and adds up the compile time
+    (outermost compiles only: a kernel's callees compile inside its own compile)."""
+
+    def __init__(self) -> None:
+        self.depth, self.t0, self.seconds, self.pending = 0, 0.0, 0.0, False
+
+    def on_start(self, event) -> None:
+        if self.depth == 0:
+            if not self.pending:
+                where = (f"then cached in {CACHE_DIR}" if CACHE_DIR is not None
+                         else "not cached: no writable cache folder")
+                print(f"dualtele: compiling the control kernels (numba, once per source version: "
+                      f"{COMPILE_S}; {where}) ...", file=_stderr(), flush=True)
+                self.pending = True
+            self.t0 = time.perf_counter()
+        self.depth += 1
+
+    def on_end(self, event) -> None:
+        self.depth -= 1
+        if self.depth == 0:
+            self.seconds += time.perf_counter() - self.t0
+
+
+_NOTICE = _CompileNotice()
+
+
+def compile_finished() -> None:
+    """Say how long the kernels compiled since the last call took (nothing if none was)."""
+    if _NOTICE.pending and _NOTICE.depth == 0:
+        print(f"dualtele: kernels compiled in {_NOTICE.seconds:.1f} s", file=_stderr(), flush=True)
+        _NOTICE.pending, _NOTICE.seconds = False, 0.0
+
+
+if not DISABLED:
+    numba_event.register("numba:compile", _NOTICE)
+    import atexit
+    atexit.register(compile_finished)          # a command whose runner does not call it
 
 
 def kernel(fn=None, *, parallel: bool = False, nogil: bool = False):

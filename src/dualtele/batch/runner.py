@@ -18,6 +18,7 @@ import numpy as np
 
 from dualtele.batch import kernel as K
 from dualtele.batch.pack import pack, unsupported
+from dualtele.jit import compile_finished
 from dualtele.topology import NODES, layout, peers
 
 def buckets(ticks: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +56,7 @@ def execute(pk, n_threads: int | None = None) -> float:
         t0 = time.perf_counter()
         K.run_buckets(order, starts, **a)
         pk.wall_s = time.perf_counter() - t0
+        compile_finished()                 # a first batch compiles the batch kernel
     finally:
         numba.set_num_threads(saved)
     pk.threads = nt

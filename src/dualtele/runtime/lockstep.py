@@ -19,6 +19,7 @@ from dualtele.config import MAX_TICKS, ConfigError, Experiment, base_dir_of
 from dualtele.devices.sim import SimMasterDevice, SimSlaveRobot
 from dualtele.io.chunkwriter import write_problem
 from dualtele.io.timeseries import Columns, RecordError, Recorder
+from dualtele.jit import compile_finished
 from dualtele.nodes.schemes import make_master, make_slave
 from dualtele.runtime.loop import NodeLoop
 from dualtele.topology import NODES
@@ -95,6 +96,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     recorders = {n: (writer.recorder(n, cols[n], cap) if writer else Recorder(cols[n], cap)) for n in NODES}
     bus = MemoryBus(tamper=tamper)
     loops = build_loops(cfg, bus.publish, recorders, observers)
+    compile_finished()                     # the kernels are loaded: say how long a cold compile took
     bus.attach({n: lp.inbox for n, lp in loops.items()})
     order = [loops[n] for n in NODES]
     bar = None

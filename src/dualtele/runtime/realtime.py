@@ -42,6 +42,7 @@ from dualtele.config import Experiment, dump_yaml
 from dualtele.io.chunkwriter import write_problem
 from dualtele.io.rundir import OutputError, SpaceReserve, write_json_atomic
 from dualtele.io.timeseries import FLUSH_S, Columns, RecordError, Recorder
+from dualtele.jit import compile_finished
 from dualtele.runtime.loopstats import channel_stats
 from dualtele.runtime.pacing import lower_timer_slack, wait_until
 from dualtele.runtime.parentwatch import ParentWatch
@@ -189,6 +190,7 @@ class NodeProcess:
                 raise OutputError(str(e)) from None
             loop = NodeLoop(cfg, core, dev, None, self.recorder.append, self.observers,
                             measure_only=cfg.transport.impairment == "netem")
+            compile_finished()             # the kernels are loaded: say how long a cold compile took
             self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer)
             loop.publish = bus.publish
             outcome = self._session(loop, bus, reserve)
