@@ -128,18 +128,23 @@ def test_missing_peer_times_out(tmp_path):
     assert r.returncode == 2 and "missing node outputs" in r.stdout
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(150)
 def test_two_sessions_do_not_cross(tmp_path):
     """Two runs at once whose Zenoh sessions are linked (run B's nodes also connect to run
     A's): each sees only its own session's messages and tokens."""
-    # A and B run long enough to overlap by seconds; B starts once A agreed its start, so the
-    # six processes do not all import and rendezvous at once on two cores (that made links,
-    # and with them liveliness tokens, drop before the start on a loaded machine)
+    # B starts once A agreed its start, so the six processes do not all import and rendezvous
+    # at once on two cores (that made links, and with them liveliness tokens, drop before the
+    # start on a loaded machine). A then runs until B is done and is stopped (SIGINT: ramped
+    # out, outputs written): the overlap must not depend on how long B's three interpreters
+    # take to start. With A's run fixed at 6 s, B started 9-10 s after A beside four busy
+    # loops, after A had finished, and no node was ever linked to the other run.
     # one key file for both runs: with a secret each (the launcher's default) they could not link
+    import signal
+
     from dualtele.transport.security import write_key_file
     write_key_file(tmp_path / "keys.json")
     shared = [f"transport.keys={tmp_path / 'keys.json'}"]
-    oa = transport_overrides("sessA") + SHORT + ["timing.duration=6"] + shared
+    oa = transport_overrides("sessA") + SHORT + ["timing.duration=100"] + shared
     ob = transport_overrides("sessB") + SHORT + ["timing.duration=6"] + shared
     pa = int(next(o for o in oa if o.startswith("transport.base_port=")).split("=")[1])
     pb = int(next(o for o in ob if o.startswith("transport.base_port=")).split("=")[1])
@@ -155,13 +160,18 @@ def test_two_sessions_do_not_cross(tmp_path):
             own = [f"tcp/127.0.0.1:{pb + idx[p]}" for p in idx if p != n]
             other = [f"tcp/127.0.0.1:{pa + i}" for i in range(3)]
             lb.start(n, overrides=[f"transport.connect=[{', '.join(own + other)}]"])
-        ca = la.wait(timeout=60)
-        cb = lb.wait(timeout=60)
+        cb = lb.wait(timeout=80)
+        ca = la.stop(grace_s=20)
         log = "\n".join(la.log + lb.log)
-    assert ca == {"slave": 0, "m1": 0, "m2": 0} and cb == ca, log
+    assert cb == {"slave": 0, "m1": 0, "m2": 0}, log
+    assert ca == {n: 128 + signal.SIGINT for n in ("slave", "m1", "m2")}, log
     sa, sb = read_stats(tmp_path / "a"), read_stats(tmp_path / "b")
-    # the two Zenoh networks really were joined: while both ran (sampled 4 times a second),
-    # every node was linked to at least two of the other run's nodes besides its own two
+    # B's whole run lay inside A's (both epochs on this host's monotonic clock) ...
+    a0, b0 = (min(s["start"]["epoch_mono_ns"] for s in st.values()) for st in (sa, sb))
+    a1, b1 = (max(s["start"]["epoch_mono_ns"] + s["t_end_s"] * 1e9 for s in st.values()) for st in (sa, sb))
+    assert a0 < b0 and b1 < a1, (a0, a1, b0, b1)
+    # ... and the two Zenoh networks really were joined: while both ran (sampled 4 times a
+    # second), every node was linked to at least two of the other run's nodes besides its own two
     for s in list(sa.values()) + list(sb.values()):
         b = s["bus"]
         assert b["zenoh_peers_max"] >= 4, b
