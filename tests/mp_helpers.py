@@ -12,6 +12,7 @@ import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
+from conftest import AS_ROOT, require
 from dualtele.runtime.launcher import Launcher, cli_command
 from dualtele.transport.ports import free_base_port
 
@@ -96,23 +97,24 @@ def run_cli(args, timeout: float, env=None) -> subprocess.CompletedProcess:
 
 
 # ------------------------------------------------------------------ network namespaces
-def netns_unavailable() -> str | None:
-    """None if three network namespaces with veth links can be made here, else the reason."""
-    if os.geteuid() != 0:
-        return "needs root for ip netns"
-    if shutil.which("ip") is None:
-        return "iproute2 (ip) not installed"
+def require_netns(bridge: bool = False) -> None:
+    """Skip (by hand) or fail (CI: .ci/run provides root and iproute2) unless network
+    namespaces with veth links (and, with `bridge`, a bridge) can be made here; a kernel or
+    container that refuses them is a skip with its reason either way."""
+    require(os.geteuid() == 0, "network namespaces need root", AS_ROOT)
+    require(shutil.which("ip") is not None, "iproute2's `ip` is not installed", "apt-get install iproute2")
     name = f"dtprobe{os.getpid()}"
     r = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"ip netns add failed: {r.stderr.strip()}"
+    require(r.returncode == 0, f"ip netns add failed: {r.stderr.strip()}", None)
     try:
-        r = subprocess.run(["ip", "-n", name, "link", "add", "br0", "type", "bridge"], capture_output=True, text=True)
-        if r.returncode != 0:
-            return f"no bridge support: {r.stderr.strip()}"
+        r = subprocess.run(["ip", "-n", name, "link", "add", "pa", "type", "veth", "peer", "name", "pb"],
+                           capture_output=True, text=True)
+        require(r.returncode == 0, f"no veth support: {r.stderr.strip()}", None)
+        if bridge:
+            r = subprocess.run(["ip", "-n", name, "link", "add", "br0", "type", "bridge"], capture_output=True, text=True)
+            require(r.returncode == 0, f"no bridge support: {r.stderr.strip()}", None)
     finally:
         subprocess.run(["ip", "netns", "del", name], capture_output=True)
-    return None
 
 
 @contextmanager

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from conftest import require
 from dualtele.cli import cli
 from dualtele.runtime.launcher import cli_command
 from dualtele.transport.ports import free_base_port
@@ -84,8 +85,7 @@ def test_bad_config(tmp_path, cmd, case):
 @pytest.mark.parametrize("cmd", ["run", "launch", "node"])
 def test_unwritable_output_folder(tmp_path, cmd):
     target = Path("/sys") / f"dualtele-{uuid.uuid4().hex[:6]}"     # not writable even by root
-    if os.access("/sys", os.W_OK) and os.geteuid() != 0:
-        pytest.skip("/sys is writable here")
+    require(not (os.access("/sys", os.W_OK) and os.geteuid() != 0), "/sys is writable here", None)
     r = invoke(cmd, SMOKE, target)
     assert_user_error(r, str(target), "cannot write there")
     # a path below a regular file
@@ -238,8 +238,7 @@ def read_only_folder(tmp_path):
     d.mkdir()
     if os.geteuid() == 0:        # root writes through mode bits: a read-only mount instead
         r = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(d)], capture_output=True)
-        if r.returncode != 0:
-            pytest.skip(f"cannot mount a read-only tmpfs: {r.stderr.decode().strip()}")
+        require(r.returncode == 0, f"cannot mount a read-only tmpfs: {r.stderr.decode().strip()}", None)
         try:
             yield d
         finally:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from dualtele.io.timeseries import read_timeseries
-from mp_helpers import (SMOKE, netns_unavailable, nodes, read_stats, run_cli, three_namespaces, transport_overrides,
+from mp_helpers import (SMOKE, nodes, read_stats, require_netns, run_cli, three_namespaces, transport_overrides,
                         undisturbed_run)
 
 pytestmark = pytest.mark.multiprocess
@@ -187,10 +187,7 @@ def test_two_sessions_do_not_cross(tmp_path):
 
 @pytest.mark.timeout(120)
 def test_three_network_namespaces(tmp_path):
-    why = netns_unavailable()
-    if why:
-        print(f"network-namespace test skipped: {why}")
-        pytest.skip(why)
+    require_netns(bridge=True)
     out = tmp_path / "run"
     over = transport_overrides("netns") + SHORT
     port = int(next(o for o in over if o.startswith("transport.base_port=")).split("=")[1])

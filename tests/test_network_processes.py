@@ -5,11 +5,14 @@ configured one), and netem mode (network namespaces, tc netem), bounded in time 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 
 import pytest
 
+from conftest import AS_ROOT, require
 from dualtele.io.timeseries import read_timeseries, vec
-from mp_helpers import ROOT, nodes, read_stats, transport_overrides, undisturbed_run
+from mp_helpers import ROOT, nodes, read_stats, require_netns, transport_overrides, undisturbed_run
 
 pytestmark = pytest.mark.multiprocess
 
@@ -58,29 +61,13 @@ def test_jitter_and_loss_agree_with_lockstep(tmp_path):
         assert 0 <= net["released"]["p50"] - net["configured"]["p50"] < 0.003
 
 
-def _netns_reason() -> str | None:
-    import os
-    import shutil
-    import subprocess
-    if os.geteuid() != 0:
-        return "needs root for ip netns"
-    if shutil.which("ip") is None:
-        return "iproute2 (ip) not installed"
-    r = subprocess.run(["ip", "netns", "add", "dtnetprobe"], capture_output=True, text=True)
-    subprocess.run(["ip", "netns", "del", "dtnetprobe"], capture_output=True)
-    return None if r.returncode == 0 else f"ip netns add failed: {r.stderr.strip()}"
-
-
 @pytest.mark.timeout(150)
 def test_netem_mode_links_between_three_namespaces(tmp_path):
     """netem mode's namespaces, one veth link per channel and the nodes' UDP links over them,
     with the shim measuring only, without the qdiscs (which the next test adds where the kernel
     has netem): every direction flows over its own link, the shim adds no delay (released =
     arrival), and the namespaces are gone afterwards."""
-    why = _netns_reason()
-    if why:
-        print(f"netns test skipped: {why}")
-        pytest.skip(why)
+    require_netns()
     from dualtele.config import load_config
     from dualtele.transport.netem import Netns, link_protocol, ours
     over = transport_overrides("netemlinks") + ["timing.duration=3", "output.figures=false",
@@ -122,9 +109,7 @@ def test_namespaces_of_a_killed_launcher_are_cleaned(tmp_path):
     import sys
     import time
 
-    why = _netns_reason()
-    if why:
-        pytest.skip(why)
+    require_netns()
     from dualtele.transport.netem import ours
     from mp_helpers import run_cli
     code = ("import sys, time; from dualtele.config import load_config; from dualtele.transport.netem import Netns;"
@@ -166,8 +151,11 @@ def test_netem_mode_delivers_the_configured_delays(tmp_path):
     if why:
         r = run_cli(args, timeout=60)
         assert r.returncode == 2 and "netem cannot be used here" in r.stdout and why.split(" (")[0] in r.stdout
-        print(f"netem test skipped: {why}")
-        pytest.skip(f"netem mode: {why}")
+        # root and iproute2 .ci/run provides (a failure in CI); the kernel's netem it cannot
+        require(os.geteuid() == 0, "netem mode needs root", AS_ROOT)
+        require(shutil.which("ip") is not None and shutil.which("tc") is not None,
+                "netem mode needs iproute2's ip and tc", "apt-get install iproute2")
+        require(False, f"netem mode: {why}", None)
     before = set(ours())
     r = run_cli(args, timeout=150)
     assert r.returncode == 0, r.stdout

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require
 from test_rerun import COLUMNS, logged_paths
 
 from dualtele.io.timeseries import read_timeseries
@@ -38,9 +39,11 @@ BACKGROUND = np.array(rgb(DARK_BACKGROUND))
 # time cursor) and clearly off the background; the grid is grey and dark (<= 53 of 255).
 ALPHA, RESIDUAL = 0.3, 25
 
-pytestmark = pytest.mark.skipif(
-    lavapipe_icd() is None and not os.environ.get("VK_ICD_FILENAMES"),
-    reason=f"the headless Rerun viewer needs a software Vulkan driver: {INSTALL_HINT}")
+@pytest.fixture(autouse=True, scope="module")
+def _vulkan_driver():
+    """Skipped by hand, failed in CI (.ci/run installs the driver) where it is missing."""
+    require(lavapipe_icd() is not None or os.environ.get("VK_ICD_FILENAMES"),
+            "the headless Rerun viewer needs a software Vulkan driver", INSTALL_HINT)
 
 
 def _cli(*args, timeout=240):
