@@ -41,7 +41,8 @@ def user_errors(fn):
 def config_argument(fn):
     """CONFIG plus repeatable --set dotted.key=value, loaded and validated once."""
     fn = click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
-                      help="override one config value (repeatable), validated like the file")(fn)
+                      help="override one config value (repeatable), validated like the file; "
+                           "d1, d2, d3 stand for delays.d1 ..., d for all three")(fn)
     fn = click.argument("config", type=click.Path(dir_okay=False, path_type=Path))(fn)
     return fn
 
