@@ -20,6 +20,7 @@ from dualtele.devices.sim import SimMasterDevice, SimSlaveRobot
 from dualtele.io.chunkwriter import write_problem
 from dualtele.io.rundir import check_run_dir
 from dualtele.io.timeseries import Columns, RecordError, Recorder
+from dualtele.jit import compile_finished
 from dualtele.nodes.schemes import make_master, make_slave
 from dualtele.runtime.loop import NodeLoop
 from dualtele.topology import NODES
@@ -98,6 +99,7 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     cols = {n: Columns.of(n, cfg.scheme) for n in NODES}
     bus = MemoryBus(tamper=tamper)
     loops = build_loops(cfg, bus.publish, None, observers)     # compiles the kernels on a first run
+    compile_finished()                     # the kernels are loaded: say how long a cold compile took
     if ready is not None:
         ready()                  # nothing is written before this (e.g. the CLI's Ctrl-C during the compile)
     writer = RunWriter(cfg, out_dir, overwrite) if out_dir is not None else None

@@ -44,6 +44,7 @@ from dualtele.config import Experiment, dump_yaml
 from dualtele.io.chunkwriter import write_problem
 from dualtele.io.rundir import SpaceReserve, write_json_atomic
 from dualtele.io.timeseries import RecordError, Recorder
+from dualtele.jit import compile_finished
 from dualtele.runtime.loopstats import channel_stats
 from dualtele.runtime.nodefiles import begin_outputs, prepare_node_outputs
 from dualtele.runtime.pacing import lower_timer_slack, resync, wait_until
@@ -165,6 +166,7 @@ class NodeProcess:
             del devs, nodes
             loop = NodeLoop(cfg, core, dev, None, None, self.observers,
                             measure_only=cfg.transport.impairment == "netem")     # records from the start on
+            compile_finished()             # the kernels are loaded: say how long a cold compile took
             self.bus = bus = ZenohBus(cfg, node, loop.inbox, on_peer=self.on_peer, creds=self.creds)
             loop.publish = bus.publish
             outcome = self._session(loop, bus, reserve)
