@@ -78,6 +78,18 @@ def undisturbed_run(tmp_path: Path, tag: str, overrides, config: Path) -> Path:
     raise AssertionError(f"safe episodes in both attempts: {episodes}")
 
 
+@contextmanager
+def reaped(p: subprocess.Popen):
+    """`with reaped(Popen(..., start_new_session=True)) as p:` kills p's whole process group
+    on the way out if p is still running (a failed wait or assertion, a timeout)."""
+    try:
+        yield p
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, 9)
+            p.communicate()
+
+
 def run_cli(args, timeout: float, env=None) -> subprocess.CompletedProcess:
     """`dualtele ARGS` in its own process group; the whole group is killed on timeout."""
     p = subprocess.Popen([*cli_command(sys.executable), *map(str, args)], stdout=subprocess.PIPE,

@@ -19,7 +19,7 @@ from conftest import require
 from dualtele.cli import cli
 from dualtele.runtime.launcher import cli_command
 from dualtele.transport.ports import free_base_port
-from mp_helpers import SMOKE, run_cli
+from mp_helpers import SMOKE, reaped, run_cli
 
 COMMANDS = {   # command -> extra arguments besides CONFIG
     "validate": [],
@@ -269,15 +269,10 @@ def test_ctrl_c_while_importing(tmp_path, cmd, inherited):
     cmdline = [*cli_command(sys.executable), *args, str(SMOKE), "--out", str(out),
                "--set", f"transport.base_port={free_base_port()}", "--set", "transport.start_timeout=30"]
     pre = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if inherited == "ignored" else None
-    p = subprocess.Popen(cmdline, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                         start_new_session=True, preexec_fn=pre)
-    try:
+    with reaped(subprocess.Popen(cmdline, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                 start_new_session=True, preexec_fn=pre)) as p:
         time.sleep(0.3)
         p.send_signal(signal.SIGINT)
         text, _ = p.communicate(timeout=20)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.communicate()
     assert p.returncode == 128 + signal.SIGINT, text
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text

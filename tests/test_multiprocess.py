@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from dualtele.io.timeseries import read_timeseries
-from mp_helpers import (SMOKE, nodes, read_stats, require_netns, run_cli, three_namespaces, transport_overrides,
+from mp_helpers import (SMOKE, nodes, read_stats, reaped, require_netns, run_cli, three_namespaces, transport_overrides,
                         undisturbed_run)
 
 pytestmark = pytest.mark.multiprocess
@@ -242,9 +242,8 @@ def test_ctrl_c_stops_all_three_and_keeps_outputs(tmp_path):
     args = ["launch", str(SMOKE), "--out", str(out)]
     for o in transport_overrides("sigint") + ["timing.duration=60", "output.figures=false"]:
         args += ["--set", o]
-    p = subprocess.Popen([*cli_command(sys.executable), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                         text=True, start_new_session=True)
-    try:
+    with reaped(subprocess.Popen([*cli_command(sys.executable), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 text=True, start_new_session=True)) as p:
         lines = []
         for line in p.stdout:                      # bounded by the test timeout
             lines.append(line)
@@ -254,10 +253,6 @@ def test_ctrl_c_stops_all_three_and_keeps_outputs(tmp_path):
         os.kill(p.pid, signal.SIGINT)
         rest, _ = p.communicate(timeout=45)
         log = "".join(lines) + rest
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
     assert p.returncode == 128 + signal.SIGINT, log
     stats = read_stats(out)
     for n, s in stats.items():

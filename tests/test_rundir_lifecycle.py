@@ -21,7 +21,7 @@ from dualtele.config import load_config
 from dualtele.io.rundir import BACKUP, PreviousRun, SpaceReserve, check_run_dir, holds_run, recover
 from dualtele.runtime.launcher import cli_command
 from fs_helpers import tiny_tmpfs
-from mp_helpers import SMOKE, run_cli, transport_overrides
+from mp_helpers import SMOKE, reaped, run_cli, transport_overrides
 from test_faults_processes import Launch, gone
 
 SHORT = ["timing.duration=2", "limits.warmup=0.3"]
@@ -213,20 +213,15 @@ def test_ctrl_c_during_the_first_compile(tmp_path):
     click's `Aborted!` and 1, nor a Ctrl-C swallowed by numba), and nothing in --out."""
     cache = tmp_path / "cache"
     out = tmp_path / "run"
-    p = subprocess.Popen([*cli_command(sys.executable), "run", str(SMOKE), "--out", str(out), "--no-progress"],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
-                         env={**os.environ, "DUALTELE_CACHE_DIR": str(cache), "PYTHONUNBUFFERED": "1"})
-    try:
+    with reaped(subprocess.Popen([*cli_command(sys.executable), "run", str(SMOKE), "--out", str(out), "--no-progress"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                                 env={**os.environ, "DUALTELE_CACHE_DIR": str(cache), "PYTHONUNBUFFERED": "1"})) as p:
         t_end = time.monotonic() + 180
         while not any(cache.rglob("*.nbi")):
             assert p.poll() is None and time.monotonic() < t_end, "no compile seen"
             time.sleep(0.05)
         p.send_signal(signal.SIGINT)
         text, _ = p.communicate(timeout=60)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.communicate()
     assert p.returncode == 130, text
     assert "Aborted" not in text and "Traceback" not in text and "KeyboardInterrupt" not in text, text
     assert "SIGINT before the start; nothing was run" in text
@@ -247,9 +242,8 @@ def test_a_node_that_never_starts_leaves_nothing_that_blocks_a_retry(tmp_path):
         r = run_cli(base, timeout=60)
         assert r.returncode == 3, (attempt, r.stdout)
         assert sorted(p.name for p in out.iterdir()) == ["m1.log"], list(out.iterdir())
-    p = subprocess.Popen([*cli_command(sys.executable), *map(str, base[:-1]), "transport.start_timeout=60"],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    try:
+    with reaped(subprocess.Popen([*cli_command(sys.executable), *map(str, base[:-1]), "transport.start_timeout=60"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)) as p:
         seen = []
         for line in p.stdout:                    # this attempt's own log (bounded by the test's timeout)
             seen.append(line)
@@ -258,10 +252,6 @@ def test_a_node_that_never_starts_leaves_nothing_that_blocks_a_retry(tmp_path):
         p.send_signal(signal.SIGINT)
         text, _ = p.communicate(timeout=30)
         text = "".join(seen) + text
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.communicate()
     assert p.returncode == 130, text
     assert sorted(p.name for p in out.iterdir()) == ["m1.log"]
     check_run_dir(out)
