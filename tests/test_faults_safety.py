@@ -227,3 +227,19 @@ def test_paper_and_network_configs_pass_the_first_message_bound_with_margin(path
         for col in (c for c in d if c.startswith("rx_") and c.endswith("_seq")):
             first = d["t"][np.argmax(d[col] > 0)]
             assert d[col].max() > 0 and first <= 0.5 * bound, (n, col, first)
+
+
+def test_validate_warns_of_a_channel_slower_than_the_first_message_bound():
+    """`validate` still says ok (a run may mean it), but names the direction whose delay is not
+    below safety.first_message_timeout; the paper's delays draw no warning."""
+    from click.testing import CliRunner
+
+    from dualtele.cli import cli
+    smoke = str(SMOKE)
+    r = CliRunner().invoke(cli, ["validate", smoke, "--set", "d1=10"])
+    assert r.exit_code == 0 and ": ok (" in r.output, r.output
+    assert "warning: m1->slave is delayed 10 s" in r.output and "first_message_timeout = 2 s" in r.output, r.output
+    r = CliRunner().invoke(cli, ["validate", smoke, "--set", "d1=10", "--set", "safety.first_message_timeout=12"])
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
+    r = CliRunner().invoke(cli, ["validate", smoke])
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
