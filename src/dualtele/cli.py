@@ -84,12 +84,9 @@ def _unheard_channel(cfg) -> str | None:
     """A direction whose base delay is not below safety.first_message_timeout: its receiver
     will count the sender as lost before anything arrives (docs/faults.md)."""
     from dualtele.config import DIRECTIONS
-    from dualtele.topology import channel
     bound = cfg.safety.first_message_timeout
     for s, r in DIRECTIONS:
-        lk, _ = cfg.network.link(s, r)
-        d = lk.delay.base if lk is not None and lk.delay.base is not None else getattr(cfg.delays, channel(s, r).name)
-        if d >= bound:
+        if (d := cfg.base_delay(s, r)) >= bound:
             return (f"{s}->{r} is delayed {d:g} s, not less than safety.first_message_timeout = {bound:g} s: "
                     f"{r} will count {s} as lost before its first message arrives; raise the bound "
                     f"(--set safety.first_message_timeout=...) to run it")

@@ -48,6 +48,15 @@ class Experiment(Strict):
             self._hash = config_hash(self)
         return self._hash
 
+    def base_delay(self, sender: str, receiver: str) -> float:
+        """A direction's base one-way delay [s], before any profile or jitter: its network
+        link's `delay.base`, else the channel's entry in `delays`."""
+        from dualtele.topology import channel
+        lk, _ = self.network.link(sender, receiver)
+        if lk is not None and lk.delay.base is not None:
+            return lk.delay.base
+        return getattr(self.delays, channel(sender, receiver).name)
+
     def model_copy(self, *, update=None, deep: bool = False) -> "Experiment":
         out = super().model_copy(update=update, deep=deep)
         out._hash = None                          # an update changes the fields

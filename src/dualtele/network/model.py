@@ -223,14 +223,12 @@ def link_model(cfg, sender: str, receiver: str, measure_only: bool = False) -> L
     from dualtele.topology import channel
     from dualtele.transport.delay import seconds_to_ns
     ch = channel(sender, receiver).name
-    d_cfg = getattr(cfg.delays, ch)
+    base = cfg.base_delay(sender, receiver)
     lk, key = cfg.network.link(sender, receiver)
     if lk is None or (lk.plain and not measure_only):
-        base = d_cfg if lk is None or lk.delay.base is None else lk.delay.base
         return constant_model(seconds_to_ns(base), f"delays.{ch}" if lk is None else f"network.{key}")
     d, loss = lk.delay, lk.loss
     P = np.zeros(P_OUT + 2 * len(loss.outages))
-    base = d_cfg if d.base is None else d.base
     P[P_BASE], P[P_BASE_NS] = base, seconds_to_ns(base)
     P[P_JITTER], P[P_DIST], P[P_FLOOR] = d.jitter, (DIST[d.distribution] if d.jitter > 0 else 0), d.floor
     tt, tv = np.zeros(1), np.zeros(1)

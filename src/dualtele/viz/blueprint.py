@@ -166,13 +166,11 @@ def configured_top(cfg, sender: str, receiver: str) -> float:
     highest point of its base or profile, raised to its floor, plus its jitter's scale (a
     uniform's half-width, three of a normal's or a pareto-normal's). Rarer, longer delays and a
     lost message's growing age leave the view at its top."""
-    from dualtele.topology import channel
     lk, _ = cfg.network.link(sender, receiver)
-    base = getattr(cfg.delays, channel(sender, receiver).name)
+    top = cfg.base_delay(sender, receiver)
     if lk is None:
-        return base
+        return top
     dm = lk.delay
-    top = base if dm.base is None else dm.base
     p = dm.profile
     if p is not None and p.kind == "sine":
         top = p.offset + abs(p.amplitude)
