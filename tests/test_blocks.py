@@ -6,6 +6,8 @@
    signals of its scheme's layout.
 3. `law_tick` runs, for each law id, exactly that law's kernel: from the same state and
    vector, the dispatch and the kernel leave the same bits.
+4. An integer block (a node's counters, a channel's line) gives rows of any dtype, and a
+   kernel compiled against its offsets reads and writes the fields it names.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dualtele.blocks import Block, Entry, Field, IndexTable
+from dualtele.blocks import Block, Entry, Field, IndexTable, codes
+from dualtele.jit import kernel
 from dualtele.topology import NODES, SCHEMES
 
 
@@ -39,6 +42,40 @@ def test_pack_sets_fields_by_name_and_refuses_what_is_not_declared():
         b.pack(Ts=0.01, K=np.zeros(3))
     with pytest.raises(ValueError, match="declared twice"):
         Block("bad", (Field("a"), Field("a")))
+
+
+def test_zeros_of_any_dtype_and_rows_and_codes_by_name():
+    b = Block("test ints", (Field("head"), Field("count"), Field("slots", 3)))
+    v = b.zeros()
+    assert v.shape == (5,) and v.dtype == np.float64 and not v.any()
+    t = b.zeros(2, 4, dtype=np.int64)
+    assert t.shape == (2, 4, 5) and t.dtype == np.int64 and not t.any()
+    c = codes("test codes", ("span", "grow", "stop"))
+    assert (c.span, c.grow, c.stop) == (0, 1, 2) and tuple(c) == (0, 1, 2)
+    with pytest.raises(ValueError, match="declared twice"):
+        codes("bad codes", ("a", "a"))
+    with pytest.raises(ValueError, match="identifiers"):
+        codes("bad codes", ("for",))
+
+
+_TI = Block("test line", (Field("head"), Field("count"), Field("slots", 3)))
+_TA = _TI.at
+
+
+@kernel
+def _line_push(ci, q, v):
+    """A kernel that knows the block by its offsets alone: push v on row q's slots."""
+    n = ci[q, _TA.count]
+    ci[q, _TA.slots + n] = v
+    ci[q, _TA.count] = n + 1
+    return ci[q, _TA.head] + n
+
+
+def test_a_kernel_addresses_an_int64_table_by_field_name():
+    ci = _TI.zeros(2, dtype=np.int64)
+    ci[1, _TA.head] = 10
+    assert [_line_push(ci, 1, 7), _line_push(ci, 1, 8), _line_push(ci, 0, 9)] == [10, 11, 0]
+    assert ci.tolist() == [[0, 1, 9, 0, 0], [10, 2, 7, 8, 0]]
 
 
 def test_an_index_table_names_the_missing_signal():

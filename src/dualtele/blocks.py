@@ -3,9 +3,10 @@ observations, terms), and the index tables into a node's signal vector, each dec
 
 A `Block` is a list of fields (name, width, unit, doc). From it come the offsets the kernels
 use (`block.at`, a namedtuple of ints: numba freezes a global namedtuple of ints into the
-compiled code as constants, so `p[P.Ts]` costs what `p[6]` did), the size, zeroed vectors and
-the packing of values by name (`block.pack(Ts=..., M=...)`, which refuses an unknown or a
-missing name). A law's block extends a shared one (`extend`): the shared fields keep their
+compiled code as constants, so `p[P.Ts]` costs what `p[6]` did), the size, zeroed vectors or
+tables of such rows of any dtype (`block.zeros(n, dtype=np.int64)`: an int64 block such as a
+node's counters needs the offsets only), and the packing of float64 values by name
+(`block.pack(Ts=..., M=...)`, which refuses an unknown or a missing name). A law's block extends a shared one (`extend`): the shared fields keep their
 offsets, so that a kernel written against the shared block reads any extension.
 
 An `IndexTable` declares which signals of a node's vector (topology.py) a kernel reads or
@@ -14,11 +15,16 @@ stand for the node and a master's other master). `table.at` gives each entry's p
 the table and `table.build(layout, node)` the table of first columns for one layout, so that
 the vector's layout lives in topology.py alone.
 
+`codes(title, names)` numbers a declared tuple of names 0, 1, ... (a namedtuple, frozen into
+kernels as `at` is): the enum-like codes a kernel returns or an array's rows are indexed by.
+
     P = Block("master params", (Field("Ts", 1, "s"), Field("M", 1, "kg"), Field("A", 16)))
     P.at.A                   # -> 2: the offset kernels read, p[P.at.A:P.at.A + 16]
     P.size                   # -> 18
     P.pack(Ts=1e-3, M=0.1, A=np.eye(4))   # -> the vector; a missing or unknown name: ValueError
     Q = P.extend("wave master params", (Field("b", 1, "N s/m"),))   # Q.at.Ts == P.at.Ts
+    P.zeros(3, dtype=np.int64).shape   # -> (3, 18): three rows of the block
+    codes("span end", ("span", "grow")).grow   # -> 1
 """
 
 from __future__ import annotations
@@ -80,8 +86,10 @@ class Block:
         o = getattr(self.at, name)
         return slice(o, o + self._by_name[name].width)
 
-    def zeros(self) -> np.ndarray:
-        return np.zeros(self.size)
+    def zeros(self, *rows: int, dtype=np.float64) -> np.ndarray:
+        """A zeroed vector of the block (`rows`: a table of that many rows of it, shape
+        rows + (size,)), float64 unless `dtype` says otherwise."""
+        return np.zeros(tuple(rows) + (self.size,), dtype=dtype)
 
     def pack(self, **values) -> np.ndarray:
         """The vector with every field set by name (a field of width w takes w values, any
@@ -113,6 +121,12 @@ class Block:
     def describe(self) -> list[tuple[str, int, int, str]]:
         """(name, offset, width, unit) of every field, in order."""
         return [(f.name, getattr(self.at, f.name), f.width, f.unit) for f in self.fields]
+
+
+def codes(title: str, names: tuple[str, ...]):
+    """The names numbered 0, 1, ... in order: a namedtuple of ints (`codes(...).name`)."""
+    names = list(names)
+    return _offsets(title, names, list(range(len(names))))
 
 
 @dataclass(frozen=True)
