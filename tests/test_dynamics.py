@@ -76,12 +76,12 @@ def test_free_arm_conserves_energy_without_gravity(dynamics):
     robot = SimSlaveRobot(Slave(arm=arm), Environment(M_e=0.0, B_e=0.0, K_e=0.0),
                           Timing(Ts=1e-3, duration=1.0, substeps=10), np.random.default_rng(0))
     assert (robot.coef is not None) == (dynamics == "auto")
-    robot.st[plant.S_QD:plant.S_QD + 2] = [1.0, -0.5]
+    robot.st[plant.PS.qd:plant.PS.qd + 2] = [1.0, -0.5]
     robot._terms()
-    e0 = _kinetic(robot.tm, robot.st[plant.S_QD:plant.S_QD + 2])
+    e0 = _kinetic(robot.tm, robot.st[plant.PS.qd:plant.PS.qd + 2])
     for _ in range(1000):       # 1 s at 1 kHz in 10 substeps each
         robot.advance()
-    e1 = _kinetic(robot.tm, robot.st[plant.S_QD:plant.S_QD + 2])
+    e1 = _kinetic(robot.tm, robot.st[plant.PS.qd:plant.PS.qd + 2])
     # semi-implicit Euler at 1e-4 s keeps the energy of this smooth motion within 0.5%
     assert abs(e1 - e0) / e0 < 5e-3
 

@@ -3,7 +3,7 @@
 Each load is linear in the tip acceleration: force_on_robot = f(x, xd, t) - M_load @ xdd, so
 its mass can be lumped into the forward dynamics (the hand moves with the stylus, the
 environment with the slave). The dataclasses are the configured loads; `params()` packs one
-into the flat vector (`L_*`) that the compiled `load_force` reads.
+into the flat vector (`LOAD_PARAMS`) that the compiled `load_force` reads.
 """
 
 from __future__ import annotations
@@ -12,11 +12,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualtele.blocks import Block, Field
 from dualtele.jit import kernel
 
 HAND, ATTACHED, WALL = 0.0, 1.0, 2.0
-L_KIND, L_M, L_B, L_K, L_X0, L_N, L_P = 0, 1, 2, 3, 4, 6, 8
-N_LOAD = 10
+LOAD_PARAMS = Block("load params", (
+    Field("kind", 1, "-", "HAND, ATTACHED or WALL"),
+    Field("M", 1, "kg", "the load's mass"),
+    Field("B", 1, "N s/m", "its damping"),
+    Field("K", 1, "N/m", "its stiffness"),
+    Field("x0", 2, "m", "ATTACHED: the spring's rest position"),
+    Field("n", 2, "-", "WALL: the unit normal"),
+    Field("p", 2, "m", "WALL: a point of the wall"),
+))
+LD = LOAD_PARAMS.at
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,22 +65,19 @@ class Wall:
 
 
 def _pack(kind, M, B, K, x0=(0.0, 0.0), n=(0.0, 0.0), p=(0.0, 0.0)) -> np.ndarray:
-    v = np.zeros(N_LOAD)
-    v[L_KIND], v[L_M], v[L_B], v[L_K] = kind, M, B, K
-    v[L_X0:L_X0 + 2], v[L_N:L_N + 2], v[L_P:L_P + 2] = x0, n, p
-    return v
+    return LOAD_PARAMS.pack(kind=kind, M=M, B=B, K=K, x0=x0, n=n, p=p)
 
 
 @kernel
 def load_force(lp, x0, x1, v0, v1, rest0, rest1, exo0, exo1):
     """(f0, f1, m00, m01, m10, m11): the load's force on the tip is f - M_load @ xdd."""
-    kind, M, B, K = lp[L_KIND], lp[L_M], lp[L_B], lp[L_K]
+    kind, M, B, K = lp[LD.kind], lp[LD.M], lp[LD.B], lp[LD.K]
     if kind == HAND:
         return exo0 - B * v0 - K * (x0 - rest0), exo1 - B * v1 - K * (x1 - rest1), M, 0.0, 0.0, M
     if kind == ATTACHED:
-        return -(B * v0 + K * (x0 - lp[L_X0])), -(B * v1 + K * (x1 - lp[L_X0 + 1])), M, 0.0, 0.0, M
-    n0, n1 = lp[L_N], lp[L_N + 1]
-    pen = n0 * (x0 - lp[L_P]) + n1 * (x1 - lp[L_P + 1])
+        return -(B * v0 + K * (x0 - lp[LD.x0])), -(B * v1 + K * (x1 - lp[LD.x0 + 1])), M, 0.0, 0.0, M
+    n0, n1 = lp[LD.n], lp[LD.n + 1]
+    pen = n0 * (x0 - lp[LD.p]) + n1 * (x1 - lp[LD.p + 1])
     if pen <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     fn = B * (n0 * v0 + n1 * v1) + K * pen

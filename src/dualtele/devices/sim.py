@@ -68,14 +68,14 @@ class _SimArm:
         self.arm, self.coef = arm_terms(arm_cfg)
         self.rng = rng
         self.noisy = bool(noise.position or noise.velocity or noise.force)
-        dp = np.zeros(plant.N_DEV)
-        dp[plant.D_CLOSED] = self.coef is not None
-        dp[plant.D_FORCE_CMD] = force_cmd
-        dp[plant.D_DT], dp[plant.D_SUBSTEPS], dp[plant.D_SIGN] = timing.Ts, timing.substeps, sign
-        dp[plant.D_N_POS], dp[plant.D_N_VEL], dp[plant.D_N_F] = noise.position, noise.velocity, noise.force
+        dp = np.zeros(plant.DEVICE_PARAMS.size)
+        dp[plant.DP.closed] = self.coef is not None
+        dp[plant.DP.force_cmd] = force_cmd
+        dp[plant.DP.dt], dp[plant.DP.substeps], dp[plant.DP.sign] = timing.Ts, timing.substeps, sign
+        dp[plant.DP.n_pos], dp[plant.DP.n_vel], dp[plant.DP.n_f] = noise.position, noise.velocity, noise.force
         self.dp, self.lp = dp, load_params
-        self.st = np.zeros(plant.N_STATE)
-        self.st[plant.S_Q:plant.S_Q + 2] = self.arm.q_home
+        self.st = plant.PLANT_STATE.zeros()
+        self.st[plant.PS.q:plant.PS.q + 2] = self.arm.q_home
         self.tm = np.zeros(rr.N_TERMS)
         self._terms()
         self.cmd = np.zeros(2)
@@ -94,7 +94,7 @@ class _SimArm:
         plant.sense(self.dp, self.st, self.tm, self._draw(), self.obs, self.tr)
 
     def _terms(self) -> None:
-        q, qd = self.st[plant.S_Q:plant.S_Q + 2], self.st[plant.S_QD:plant.S_QD + 2]
+        q, qd = self.st[plant.PS.q:plant.PS.q + 2], self.st[plant.PS.qd:plant.PS.qd + 2]
         if self.coef is not None:
             rr.rr_terms(self.coef, q, qd, self.tm)
         else:
@@ -134,7 +134,7 @@ class _SimArm:
                                 self.rest, self.exo, 0, self._noise[0], self.obs.copy(), self.tr.copy())
         else:
             plant.plant_substep(self.dp, self.lp, self.st.copy(), self.tm.copy(), self.cmd.copy(),
-                                0.0, 0.0, 0.0, 0.0, float(self.dp[plant.D_DT]))
+                                0.0, 0.0, 0.0, 0.0, float(self.dp[plant.DP.dt]))
 
     def truth(self) -> np.ndarray:
         return self.tr
@@ -164,10 +164,10 @@ class _SimArm:
             plant.plant_advance(self.coef, self.dp, self.lp, self.st, self.tm, self.cmd, self.rest, self.exo,
                                 k, rnd, self.obs, self.tr)
         else:                                     # Pinocchio's terms between the substeps
-            n = int(self.dp[plant.D_SUBSTEPS])
+            n = int(self.dp[plant.DP.substeps])
             for _ in range(n):
                 plant.plant_substep(self.dp, self.lp, self.st, self.tm, self.cmd, self.rest[k, 0], self.rest[k, 1],
-                                    self.exo[k, 0], self.exo[k, 1], self.dp[plant.D_DT] / n)
+                                    self.exo[k, 0], self.exo[k, 1], self.dp[plant.DP.dt] / n)
                 self._terms()
             plant.sense(self.dp, self.st, self.tm, rnd, self.obs, self.tr)
         self.k += 1
