@@ -30,7 +30,7 @@ from dualtele.io.rundir import OutputError, check_writable, write_json_atomic
 from dualtele.runtime.lockstep import run as run_lockstep
 from dualtele.topology import SCHEMES, symbol
 
-MAX_POINTS = 4000            # samples per overlaid series kept for the figures
+MAX_SERIES_POINTS = 4000            # samples per overlaid series kept for the figures
 
 
 class CompareError(ValueError):
@@ -69,7 +69,7 @@ class SchemeTask:
 
 
 def _thin(t: np.ndarray) -> slice:
-    return slice(None, None, max(1, int(np.ceil(len(t) / MAX_POINTS))))
+    return slice(None, None, max(1, int(np.ceil(len(t) / MAX_SERIES_POINTS))))
 
 
 def _peak(data: dict, node: str, sig: str) -> float:

@@ -22,7 +22,7 @@ from dualtele.analysis.hybrid import LoopParams, hybrid_closed_form, hybrid_idea
 
 POINTS_PER_RIPPLE = 16      # grid points per shortest delay ripple at the top of the band
 POINTS_PER_DECADE = 200     # floor: resolves rational resonances down to damping ratio ~0.03
-MAX_POINTS = 400_000        # beyond this the grid is capped (and the result says so)
+MAX_GRID_POINTS = 400_000        # beyond this the grid is capped (and the result says so)
 DEFAULT_W_MIN = 1e-3        # rad/s; a period of ~1.7 h, far longer than any experiment
 
 
@@ -75,9 +75,9 @@ def frequency_grid(p: LoopParams, w_min: float, w_max: float) -> Grid:
     if tau > 0:
         step = min(step, 2 * math.pi / (tau * POINTS_PER_RIPPLE * w_max))
     n = int(math.ceil(math.log(w_max / w_min) / step)) + 1
-    capped = n > MAX_POINTS
+    capped = n > MAX_GRID_POINTS
     if capped:
-        n = MAX_POINTS
+        n = MAX_GRID_POINTS
         step = math.log(w_max / w_min) / (n - 1)
     return Grid(np.exp(np.linspace(math.log(w_min), math.log(w_max), n)), step, tau, capped)
 
