@@ -14,7 +14,7 @@ from scipy import stats as sps
 
 from dualtele.config import ConfigError, load_config
 from dualtele.messages.codec import encode
-from dualtele.network.hist import A_MAX, A_MIN, A_N, H_DELAY, hist_add, new_arrays
+from dualtele.network.hist import HR, HS, hist_add, new_arrays
 from dualtele.network.model import link_model
 from dualtele.io.channel_stats import ks_two_sample, summary
 from dualtele.topology import payload_size
@@ -191,8 +191,8 @@ def test_histogram_figures_exact_and_within_resolution():
     H, A, G = new_arrays()
     v = np.random.default_rng(3).lognormal(np.log(0.05e9), 0.5, 50_000).astype(np.int64)
     for x in v:
-        hist_add(H, A, H_DELAY, int(x))
-    s = summary(H[H_DELAY], A[H_DELAY])
+        hist_add(H, A, HR.delay, int(x))
+    s = summary(H[HR.delay], A[HR.delay])
     assert s["n"] == v.size and s["min"] == v.min() * 1e-9 and s["max"] == v.max() * 1e-9
     assert s["mean"] == pytest.approx(v.mean() * 1e-9, rel=1e-12)
     for q in (50, 99):
@@ -202,7 +202,7 @@ def test_histogram_figures_exact_and_within_resolution():
     for x in range(-5 * MS, -MS, 997):
         hist_add(H, A, 1, x)
     assert summary(H[1], A[1])["p50"] == pytest.approx(-3e-3, rel=2e-3)
-    assert A[1, A_MIN] == -5 * MS and A[1, A_MAX] < -MS + 997 and A[1, A_N] > 0
+    assert A[1, HS.min] == -5 * MS and A[1, HS.max] < -MS + 997 and A[1, HS.n] > 0
     assert ks_two_sample(H[1], H[1])["D"] == 0.0
 
 

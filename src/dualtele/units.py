@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
+NONE = int(np.iinfo(np.int64).min)     # "no such time yet": an int64 stamp [ns] not set
+
 
 def seconds_to_ns(s: float) -> int:
     return int(round(s * 1e9))

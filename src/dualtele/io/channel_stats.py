@@ -13,18 +13,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualtele.network.hist import A_MAX, A_MIN, A_N, A_SUM, EDGES
+from dualtele.network.hist import EDGES, HS
 
 DISPLAY_BINS = 40
 
 
 def summary(row: np.ndarray, acc: np.ndarray, scale: float = 1e-9) -> dict:
     """{n, mean, min, p50, p99, max} [s] of one histogram row and its accumulators."""
-    n = int(acc[A_N])
+    n = int(acc[HS.n])
     if n == 0:
         return {"n": 0}
-    lo, hi = int(acc[A_MIN]), int(acc[A_MAX])
-    out = {"n": n, "mean": float(acc[A_SUM]) / n * scale, "min": lo * scale}
+    lo, hi = int(acc[HS.min]), int(acc[HS.max])
+    out = {"n": n, "mean": float(acc[HS.sum]) / n * scale, "min": lo * scale}
     cum = np.cumsum(row)
     for name, q in (("p50", 0.5), ("p99", 0.99)):
         i = int(np.searchsorted(cum, q * n, side="left"))
@@ -39,10 +39,10 @@ def display_histogram(row: np.ndarray, acc: np.ndarray, bins: int = DISPLAY_BINS
                       span: tuple[int, int] | None = None) -> dict:
     """`bins` equal-width bins over `span` (default [min, max]) [ns], edges given in s: the
     fine bins summed by their middles."""
-    n = int(acc[A_N])
+    n = int(acc[HS.n])
     if n == 0:
         return {"edges_s": [], "counts": []}
-    lo, hi = span if span is not None else (int(acc[A_MIN]), int(acc[A_MAX]))
+    lo, hi = span if span is not None else (int(acc[HS.min]), int(acc[HS.max]))
     nz = np.nonzero(row)[0]
     mids = 0.5 * (EDGES[nz].astype(float) + EDGES[nz + 1].astype(float))
     mids = np.clip(mids, lo, hi)

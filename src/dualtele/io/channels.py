@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualtele.network.hist import (A_MAX, A_MIN, A_N, EDGES, G_MAX_GAP, G_MAX_SEQ_GAP, H_CONFIGURED, H_DELAY, H_DELAY_ERR,
-                                   H_DELIVERED, H_DELIVERED_ERR, H_RELEASED)
+from dualtele.network.hist import EDGES, GR, HR, HS
 from dualtele.io.channel_stats import display_histogram, ks_two_sample, summary
 
 PERCENTILES = (1, 10, 50, 90, 99, 99.9)
@@ -41,17 +40,17 @@ def channel_record(ch) -> dict:
     H, A, G = ch.H, ch.A, ch.G
     model = ch.line.model
     rec = {"received": ch.received, "accepted": ch.accepted, "drops": dict(ch.drops)}
-    d = summary(H[H_DELAY], A[H_DELAY])
+    d = summary(H[HR.delay], A[HR.delay])
     if d["n"]:
         rec.update(mean=d["mean"], p50=d["p50"], p99=d["p99"], max=d["max"])
-        rec["error"] = summary(H[H_DELAY_ERR], A[H_DELAY_ERR])
+        rec["error"] = summary(H[HR.delay_err], A[HR.delay_err])
     rec["configured_s"] = model.base_ns * 1e-9
-    rec["delivered"] = summary(H[H_DELIVERED], A[H_DELIVERED])
-    rec["delivered_error"] = summary(H[H_DELIVERED_ERR], A[H_DELIVERED_ERR])
-    n_del = int(A[H_DELIVERED, A_N])
-    shown = (("delivered", H_DELIVERED), ("released", H_RELEASED), ("configured", H_CONFIGURED))
-    used = [h for _, h in shown if A[h, A_N]]
-    span = (int(min(A[h, A_MIN] for h in used)), int(max(A[h, A_MAX] for h in used))) if used else None
+    rec["delivered"] = summary(H[HR.delivered], A[HR.delivered])
+    rec["delivered_error"] = summary(H[HR.delivered_err], A[HR.delivered_err])
+    n_del = int(A[HR.delivered, HS.n])
+    shown = (("delivered", HR.delivered), ("released", HR.released), ("configured", HR.configured))
+    used = [h for _, h in shown if A[h, HS.n]]
+    span = (int(min(A[h, HS.min] for h in used)), int(max(A[h, HS.max] for h in used))) if used else None
     hists = {k: display_histogram(H[h], A[h], span=span) for k, h in shown}
     rec["network"] = {
         "model": model.summary,
@@ -59,16 +58,16 @@ def channel_record(ch) -> dict:
         "duplicated": ch.line.duplicated,
         "reordered": int(ch.drops.get("reordered", 0)),
         "duplicates_dropped": int(ch.drops.get("duplicate", 0)),
-        "longest_gap_s": int(G[G_MAX_GAP]) * 1e-9 if ch.accepted > 1 else None,
-        "longest_seq_gap": int(G[G_MAX_SEQ_GAP]),
-        "delivered_percentiles_s": percentiles(H[H_DELIVERED], n_del),
-        "released": summary(H[H_RELEASED], A[H_RELEASED]),
-        "configured": summary(H[H_CONFIGURED], A[H_CONFIGURED]),
-        "ks_released_vs_configured": ks_two_sample(H[H_RELEASED], H[H_CONFIGURED]),
+        "longest_gap_s": int(G[GR.max_gap]) * 1e-9 if ch.accepted > 1 else None,
+        "longest_seq_gap": int(G[GR.max_seq_gap]),
+        "delivered_percentiles_s": percentiles(H[HR.delivered], n_del),
+        "released": summary(H[HR.released], A[HR.released]),
+        "configured": summary(H[HR.configured], A[HR.configured]),
+        "ks_released_vs_configured": ks_two_sample(H[HR.released], H[HR.configured]),
         # the same with the configured delays moved by the median of the measured latency on
         # top of them (transport + the sender's tick work): the distributions' shapes compared
         "latency_s": _latency_ns(rec, H, A) * 1e-9,
-        "ks_latency_corrected": ks_two_sample(H[H_RELEASED], H[H_CONFIGURED], _latency_ns(rec, H, A)),
+        "ks_latency_corrected": ks_two_sample(H[HR.released], H[HR.configured], _latency_ns(rec, H, A)),
         "histograms": hists,
         "resolution": "counts, mean, min, max exact; percentiles within 0.1 % (bins of 1024 per octave)",
     }
@@ -81,7 +80,7 @@ def _latency_ns(rec: dict, H, A) -> float:
     e = rec.get("error", {})
     if e.get("n"):
         return e["p50"] * 1e9
-    r, c = summary(H[H_RELEASED], A[H_RELEASED]), summary(H[H_CONFIGURED], A[H_CONFIGURED])
+    r, c = summary(H[HR.released], A[HR.released]), summary(H[HR.configured], A[HR.configured])
     return (r["p50"] - c["p50"]) * 1e9 if r["n"] and c["n"] else 0.0
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dualtele.blocks import Block, Field
 from dualtele.jit import kernel
 from dualtele.messages.admission import PLAUSIBLE, plausible
 from dualtele.messages.admission import REASONS as RULE_REASONS
@@ -52,8 +53,13 @@ def make_validator(s, scheme: str = "paper"):
 # admit's verdicts (and the admission rule's, messages/admission.py)
 ADMITTED, CHECK, TIMESTAMP, DUPLICATE, REORDERED = 0, 1, 2, 3, 4
 VERDICTS = {TIMESTAMP: "timestamp", DUPLICATE: "duplicate", REORDERED: "reordered", **RULE_REASONS}
-S_SEQ, S_STAMP, S_RELEASE, S_ARRIVAL = range(4)      # a channel's newest accepted message (int64)
-N_STATE = 4
+ADMISSION_STATE = Block("admission state", (   # a channel's newest accepted message (int64)
+    Field("seq", 1, "-", "its sequence number (uint64)"),
+    Field("stamp", 1, "ns", "its send stamp"),
+    Field("release", 1, "ns", "its release"),
+    Field("arrival", 1, "ns", "its arrival"),
+))
+ADM = ADMISSION_STATE.at
 
 
 @kernel
@@ -69,7 +75,7 @@ def admit_bytes(b, prefix, lim, state, release_ns, arrival_ns, window_ns, rule, 
     (magic, version, kind, sender, reserved: `prefix`), the size, every value within its
     limit, a sane send stamp (within window_ns of the release), the admission rule (when
     rule[0] > 0: arrival_ns is the receiver's clock at its arrival), a sequence number above
-    the newest accepted. Admitted: `state` (S_*: the newest's seq as u64 bits, send stamp,
+    the newest accepted. Admitted: `state` (ADMISSION_STATE: the newest's seq as u64 bits, send stamp,
     release, arrival) and `block` ([seq, payload...]) take the message. CHECK: header, size
     or values are off (the codec then names the reason). `b`: the message's bytes (uint8)."""
     n = lim.shape[0]
@@ -87,17 +93,17 @@ def admit_bytes(b, prefix, lim, state, release_ns, arrival_ns, window_ns, rule, 
     age = release_ns - t_send
     if age < -window_ns or age > window_ns:
         return TIMESTAMP
-    last = state.view(np.uint64)[S_SEQ]
+    last = state.view(np.uint64)[ADM.seq]
     if rule[0] > 0:
-        verdict = plausible(seq, t_send, arrival_ns, last, state[S_ARRIVAL], state[S_STAMP], rule)
+        verdict = plausible(seq, t_send, arrival_ns, last, state[ADM.arrival], state[ADM.stamp], rule)
         if verdict != PLAUSIBLE:
             return verdict
     if seq <= last:
         return DUPLICATE if seq == last else REORDERED
-    state.view(np.uint64)[S_SEQ] = seq
-    state[S_STAMP] = t_send
-    state[S_RELEASE] = release_ns
-    state[S_ARRIVAL] = arrival_ns
+    state.view(np.uint64)[ADM.seq] = seq
+    state[ADM.stamp] = t_send
+    state[ADM.release] = release_ns
+    state[ADM.arrival] = arrival_ns
     block[0] = seq
     block[1:] = v
     return ADMITTED

@@ -16,21 +16,36 @@ import math
 
 import numpy as np
 
+from dualtele.blocks import Block, Field
 from dualtele.jit import kernel
-from dualtele.messages.validate import ADMITTED, S_SEQ, admit_bytes
+from dualtele.messages.validate import ADM, ADMITTED, admit_bytes
 
 SUB = 1024
 E_MAX = 25
 HALF = (E_MAX + 2) * SUB
 NB = 2 * HALF
-# the histograms of a channel
-H_DELAY, H_DELAY_ERR, H_DELIVERED, H_DELIVERED_ERR, H_RELEASED, H_CONFIGURED = range(6)
-N_HIST = 6
-# A: per histogram count, sum, min, max [ns]
-A_N, A_SUM, A_MIN, A_MAX = range(4)
-# G: gap records
-G_LAST_REL, G_MAX_GAP, G_LAST_SEQ, G_MAX_SEQ_GAP, G_REF = range(5)
-N_GAP = 5
+HIST_ROWS = Block("channel histograms", (      # the rows of H and A (int64)
+    Field("delay", 1, "ns", "send to release, admitted"),
+    Field("delay_err", 1, "ns", "the delay minus the configured delay, admitted"),
+    Field("delivered", 1, "ns", "send to first use"),
+    Field("delivered_err", 1, "ns", "delivered minus the configured delay"),
+    Field("released", 1, "ns", "send to release, every plausible stamp"),
+    Field("configured", 1, "ns", "the configured delay, every plausible stamp"),
+))
+HIST_STATS = Block("histogram stats", (        # a row of A (int64)
+    Field("n", 1, "-", "values"),
+    Field("sum", 1, "ns", "their sum"),
+    Field("min", 1, "ns", "the least"),
+    Field("max", 1, "ns", "the greatest"),
+))
+GAP_RECORD = Block("gap record", (             # G (int64)
+    Field("last_rel", 1, "ns", "the last admitted message's release"),
+    Field("max_gap", 1, "ns", "the longest release gap"),
+    Field("last_seq", 1, "-", "unused"),
+    Field("max_seq_gap", 1, "-", "the most sequence numbers skipped"),
+    Field("ref", 1, "ns", "the last admitted message's configured delay (-1: none)"),
+))
+HR, HS, GR = HIST_ROWS.at, HIST_STATS.at, GAP_RECORD.at
 I64_MAX = np.iinfo(np.int64).max
 I64_MIN = np.iinfo(np.int64).min
 
@@ -59,12 +74,12 @@ def bucket(v):
 @kernel
 def hist_add(H, A, h, v):
     H[h, bucket(v)] += 1
-    A[h, A_N] += 1
-    A[h, A_SUM] += v
-    if v < A[h, A_MIN]:
-        A[h, A_MIN] = v
-    if v > A[h, A_MAX]:
-        A[h, A_MAX] = v
+    A[h, HS.n] += 1
+    A[h, HS.sum] += v
+    if v < A[h, HS.min]:
+        A[h, HS.min] = v
+    if v > A[h, HS.max]:
+        A[h, HS.max] = v
 
 
 @kernel
@@ -83,44 +98,44 @@ def release_bytes(b, prefix, lim, state, release_ns, arrival_ns, window_ns, rule
     and for an admitted one its delay, its error against the configured delay and the gaps
     since the one admitted before it (`with_error` False: no per-message error, as in netem
     mode, where the kernel's draw is not the model's). Returns admit's verdict."""
-    last_seq = state.view(np.uint64)[S_SEQ]
+    last_seq = state.view(np.uint64)[ADM.seq]
     code = admit_bytes(b, prefix, lim, state, release_ns, arrival_ns, window_ns, rule, block)
     if b.shape[0] >= 24:
         t_send = b[16:24].view(np.int64)[0]
         age = release_ns - t_send
         if age < -window_ns or age > window_ns:    # a garbage stamp (dropped as such): not a delay
             return code
-        hist_add(H, A, H_RELEASED, release_ns - t_send)
-        hist_add(H, A, H_CONFIGURED, ref_ns)
+        hist_add(H, A, HR.released, release_ns - t_send)
+        hist_add(H, A, HR.configured, ref_ns)
         if code == ADMITTED:
-            hist_add(H, A, H_DELAY, release_ns - t_send)
+            hist_add(H, A, HR.delay, release_ns - t_send)
             if with_error:
-                hist_add(H, A, H_DELAY_ERR, release_ns - t_send - ref_ns)
-            if A[H_DELAY, A_N] > 1:
-                gap = release_ns - G[G_LAST_REL]
-                if gap > G[G_MAX_GAP]:
-                    G[G_MAX_GAP] = gap
-                skipped = np.int64(state.view(np.uint64)[S_SEQ] - last_seq) - 1
-                if skipped > G[G_MAX_SEQ_GAP]:
-                    G[G_MAX_SEQ_GAP] = skipped
-            G[G_LAST_REL] = release_ns
-            G[G_REF] = ref_ns if with_error else -1
+                hist_add(H, A, HR.delay_err, release_ns - t_send - ref_ns)
+            if A[HR.delay, HS.n] > 1:
+                gap = release_ns - G[GR.last_rel]
+                if gap > G[GR.max_gap]:
+                    G[GR.max_gap] = gap
+                skipped = np.int64(state.view(np.uint64)[ADM.seq] - last_seq) - 1
+                if skipped > G[GR.max_seq_gap]:
+                    G[GR.max_seq_gap] = skipped
+            G[GR.last_rel] = release_ns
+            G[GR.ref] = ref_ns if with_error else -1
     return code
 
 
 @kernel
 def record_delivered(H, A, G, now_ns, t_send_ns):
     """The newest admitted message of a poll, first used at now_ns."""
-    hist_add(H, A, H_DELIVERED, now_ns - t_send_ns)
-    if G[G_REF] >= 0:
-        hist_add(H, A, H_DELIVERED_ERR, now_ns - t_send_ns - G[G_REF])
+    hist_add(H, A, HR.delivered, now_ns - t_send_ns)
+    if G[GR.ref] >= 0:
+        hist_add(H, A, HR.delivered_err, now_ns - t_send_ns - G[GR.ref])
 
 
 def new_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    H = np.zeros((N_HIST, NB), dtype=np.int64)
-    A = np.zeros((N_HIST, 4), dtype=np.int64)
-    A[:, A_MIN], A[:, A_MAX] = I64_MAX, I64_MIN
-    G = np.zeros(N_GAP, dtype=np.int64)
+    H = np.zeros((HIST_ROWS.size, NB), dtype=np.int64)
+    A = HIST_STATS.zeros(HIST_ROWS.size, dtype=np.int64)
+    A[:, HS.min], A[:, HS.max] = I64_MAX, I64_MIN
+    G = GAP_RECORD.zeros(dtype=np.int64)
     return H, A, G
 
 

@@ -3,8 +3,8 @@ stamp alone, whether it is lost, whether it is duplicated, and each copy's delay
 release time under the link's ordering. One compiled kernel (`decide`) serves the lock-step
 runner's delay lines and the process runner's shim alike (transport/delay.py).
 
-Parameters are one flat float64 vector (P_* below, then the outage windows, then the delay
-table of waypoint and CSV profiles: times, values [s]); the per-direction state (S_*, int64)
+Parameters are one flat float64 vector (LINK_PARAMS below, then the outage windows, then the delay
+table of waypoint and CSV profiles: times, values [s]); the per-direction state (LINK_STATE, int64)
 holds the key of the direction's random streams, the FIFO's last release times, the
 Gilbert-Elliott chain's cursor and a ring of its recent states, the counts, and the
 outcome of the last call (two arrays a call: each argument costs the caller ~80 ns).
@@ -23,45 +23,79 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualtele.blocks import Block, Field
 from dualtele.config import DIRECTIONS, base_dir_of, read_csv_samples
 from dualtele.jit import kernel
-from dualtele.network.rng import (ST_DUP, ST_GE, ST_GE_LOSS, ST_JITTER, ST_JITTER2, ST_LOSS, ST_TAIL, mix64,
-                                  normal, pareto_normal, uniform)
+from dualtele.network.rng import ST, mix64, normal, pareto_normal, uniform
 from dualtele.topology import channel
 from dualtele.units import seconds_to_ns
 
-# P: the parameter vector
-(P_BASE, P_BASE_NS, P_JITTER, P_DIST, P_FLOOR, P_PROFILE, P_S_OFF, P_S_AMP, P_S_FREQ, P_S_PHASE, P_S_T0, P_S_T1,
- P_S_RAMP, P_LOSS, P_GE, P_PGB, P_PBG, P_LG, P_LB, P_DUP, P_FIFO, P_MEASURE, P_NOUT, P_NT, P_TAB) = range(25)
-P_OUT = 25                      # then the outage windows [t0, t1) in pairs; the table from P[P_TAB]
+LINK_PARAMS = Block("link params", (           # P (float64), then the outages [t0, t1) in pairs, then the table
+    Field("base", 1, "s", "the base delay"),
+    Field("base_ns", 1, "ns", "the base delay"),
+    Field("jitter", 1, "s", "the jitter's scale"),
+    Field("dist", 1, "-", "the jitter's DIST (0: none; -1: none, a profile)"),
+    Field("floor", 1, "s", "the least delay"),
+    Field("profile", 1, "-", "PROF_*"),
+    Field("s_off", 1, "s", "sine profile: offset"),
+    Field("s_amp", 1, "s", "sine profile: amplitude"),
+    Field("s_freq", 1, "Hz", "sine profile: frequency"),
+    Field("s_phase", 1, "rad", "sine profile: phase"),
+    Field("s_t0", 1, "s", "sine profile: start"),
+    Field("s_t1", 1, "s", "sine profile: end (-1: none)"),
+    Field("s_ramp", 1, "s", "sine profile: the amplitude's ramp-in"),
+    Field("loss", 1, "-", "the independent loss probability"),
+    Field("ge", 1, "-", "1: Gilbert-Elliott burst loss"),
+    Field("pgb", 1, "-", "GE: P(good -> bad)"),
+    Field("pbg", 1, "-", "GE: P(bad -> good)"),
+    Field("lg", 1, "-", "GE: loss in the good state"),
+    Field("lb", 1, "-", "GE: loss in the bad state"),
+    Field("dup", 1, "-", "the duplication probability"),
+    Field("fifo", 1, "-", "1: fifo ordering"),
+    Field("measure", 1, "-", "1: measure only (netem mode)"),
+    Field("nout", 1, "-", "the outage windows (from P_OUT)"),
+    Field("nt", 1, "-", "the table's samples"),
+    Field("tab", 1, "-", "the table's offset in P: times, then values [s]"),
+))
+LP = LINK_PARAMS.at
+P_OUT = LINK_PARAMS.size        # the outage windows [t0, t1) in pairs; the table from P[LP.tab]
 DIST = {"uniform": 1, "normal": 2, "pareto-normal": 3}
 PROF_NONE, PROF_SINE, PROF_TABLE = 0, 1, 2
 
-# S: the state vector
-S_LAST_REL, S_LAST_REF, S_GE_CURSOR, S_GE_STATE, S_LOST, S_DUPED, S_KEY = range(7)
-S_RING = 8
 RING = 1024
 MAX_ADVANCE = 1 << 20
-S_OUT = S_RING + RING           # decide's outcome: copies, then per copy release, configured delay
-N_STATE = S_OUT + 5
+LINK_STATE = Block("link state", (             # st (int64): a direction's state
+    Field("last_rel", 1, "ns", "fifo: the last release"),
+    Field("last_ref", 1, "ns", "fifo: the last reference release"),
+    Field("ge_cursor", 1, "-", "the GE chain's last sequence number"),
+    Field("ge_state", 1, "-", "the GE chain's state there (1: bad)"),
+    Field("lost", 1, "-", "messages lost"),
+    Field("duped", 1, "-", "messages duplicated"),
+    Field("key", 1, "-", "the streams' key (uint64)"),
+    Field("spare", 1, "-", "unused"),
+    Field("ring", RING, "-", "the GE states of the last RING sequence numbers"),
+    Field("copies", 1, "-", "decide's outcome: the copies"),
+    Field("copy", 4, "ns", "per copy c: release at copy + 2 c, configured delay at copy + 1 + 2 c"),
+))
+LS = LINK_STATE.at
 
 
 @kernel
 def profile_s(P, t):
     """The base delay [s] at send time t [s]."""
-    kind = int(P[P_PROFILE])
+    kind = int(P[LP.profile])
     if kind == PROF_NONE:
-        return P[P_BASE]
+        return P[LP.base]
     if kind == PROF_SINE:
-        tau = t - P[P_S_T0]
-        if tau < 0.0 or (P[P_S_T1] >= 0.0 and t >= P[P_S_T1]):
-            return P[P_S_OFF]
-        amp = P[P_S_AMP]
-        if P[P_S_RAMP] > 0.0:
-            amp *= min(tau / P[P_S_RAMP], 1.0)
-        return P[P_S_OFF] + amp * math.sin(2.0 * math.pi * P[P_S_FREQ] * tau + P[P_S_PHASE])
-    n = int(P[P_NT])                     # table: linear in between, held at the ends
-    a = int(P[P_TAB])
+        tau = t - P[LP.s_t0]
+        if tau < 0.0 or (P[LP.s_t1] >= 0.0 and t >= P[LP.s_t1]):
+            return P[LP.s_off]
+        amp = P[LP.s_amp]
+        if P[LP.s_ramp] > 0.0:
+            amp *= min(tau / P[LP.s_ramp], 1.0)
+        return P[LP.s_off] + amp * math.sin(2.0 * math.pi * P[LP.s_freq] * tau + P[LP.s_phase])
+    n = int(P[LP.nt])                     # table: linear in between, held at the ends
+    a = int(P[LP.tab])
     tt = P[a:a + n]
     tv = P[a + n:a + 2 * n]
     if t <= tt[0]:
@@ -82,56 +116,56 @@ def profile_s(P, t):
 @kernel
 def delay_ns(P, key, seq, t, copy):
     """One copy's delay [ns]: base (or profile) + jitter, at least the floor."""
-    dist = int(P[P_DIST])
-    if dist == 0 and int(P[P_PROFILE]) == PROF_NONE:
-        return np.int64(P[P_BASE_NS])     # constant: exactly the nanoseconds of `delays`
+    dist = int(P[LP.dist])
+    if dist == 0 and int(P[LP.profile]) == PROF_NONE:
+        return np.int64(P[LP.base_ns])     # constant: exactly the nanoseconds of `delays`
     d = profile_s(P, t)
     s = 3 * copy                          # the duplicate draws from streams of its own
     if dist == 1:
-        d += P[P_JITTER] * (2.0 * uniform(key, seq, ST_JITTER + s) - 1.0)
+        d += P[LP.jitter] * (2.0 * uniform(key, seq, ST.jitter + s) - 1.0)
     elif dist == 2:
-        d += P[P_JITTER] * normal(key, seq, ST_JITTER + s, ST_JITTER2 + s)
+        d += P[LP.jitter] * normal(key, seq, ST.jitter + s, ST.jitter2 + s)
     elif dist == 3:
-        d += P[P_JITTER] * pareto_normal(key, seq, ST_JITTER + s, ST_JITTER2 + s, ST_TAIL + s)
-    d = max(d, P[P_FLOOR], 0.0)
+        d += P[LP.jitter] * pareto_normal(key, seq, ST.jitter + s, ST.jitter2 + s, ST.tail + s)
+    d = max(d, P[LP.floor], 0.0)
     return np.int64(round(d * 1e9))
 
 
 @kernel
 def ge_bad(P, key, st, seq):
     """Whether the Gilbert-Elliott chain is in its bad state at message `seq`."""
-    cur = st[S_GE_CURSOR]
+    cur = st[LS.ge_cursor]
     if seq <= cur:
         if cur - seq < RING:
-            return st[S_RING + (seq & (RING - 1))] == 1
+            return st[LS.ring + (seq & (RING - 1))] == 1
         return False
     if seq - cur > MAX_ADVANCE:
-        return st[S_GE_STATE] == 1
-    state = st[S_GE_STATE]
+        return st[LS.ge_state] == 1
+    state = st[LS.ge_state]
     for n in range(cur + 1, seq + 1):
-        u = uniform(key, n, ST_GE)
+        u = uniform(key, n, ST.ge)
         if state == 0:
-            if u < P[P_PGB]:
+            if u < P[LP.pgb]:
                 state = 1
-        elif u < P[P_PBG]:
+        elif u < P[LP.pbg]:
             state = 0
-        st[S_RING + (n & (RING - 1))] = state
-    st[S_GE_CURSOR] = seq
-    st[S_GE_STATE] = state
+        st[LS.ring + (n & (RING - 1))] = state
+    st[LS.ge_cursor] = seq
+    st[LS.ge_state] = state
     return state == 1
 
 
 @kernel
 def lost(P, key, st, seq, t):
     out = False
-    for i in range(int(P[P_NOUT])):
+    for i in range(int(P[LP.nout])):
         if P[P_OUT + 2 * i] <= t < P[P_OUT + 2 * i + 1]:
             out = True
-    if P[P_LOSS] > 0.0 and uniform(key, seq, ST_LOSS) < P[P_LOSS]:
+    if P[LP.loss] > 0.0 and uniform(key, seq, ST.loss) < P[LP.loss]:
         out = True
-    if P[P_GE] > 0.0:                     # the chain moves whether or not the message is lost
-        p = P[P_LB] if ge_bad(P, key, st, seq) else P[P_LG]
-        if p > 0.0 and uniform(key, seq, ST_GE_LOSS) < p:
+    if P[LP.ge] > 0.0:                     # the chain moves whether or not the message is lost
+        p = P[LP.lb] if ge_bad(P, key, st, seq) else P[LP.lg]
+        if p > 0.0 and uniform(key, seq, ST.ge_loss) < p:
             out = True
     return out
 
@@ -139,36 +173,36 @@ def lost(P, key, st, seq, t):
 @kernel
 def decide(P, st, seq, t_send_ns, arrival_ns):
     """The fate of one message: returns the number of copies to release (0: lost, 1, 2:
-    duplicated) and writes st[S_OUT + 1 + 2c] = copy c's release [ns], st[S_OUT + 2 + 2c] = its
+    duplicated) and writes st[LS.copy + 2c] = copy c's release [ns], st[LS.copy + 1 + 2c] = its
     configured delay [ns] (the release it would have on a zero-latency transport, minus the send stamp:
     the reference the measured delays are compared with). Measure-only (netem mode): one
     copy, released at its arrival; the reference is still the model's own draw."""
-    key = st.view(np.uint64)[S_KEY]
+    key = st.view(np.uint64)[LS.key]
     t = t_send_ns * 1e-9
     gone = lost(P, key, st, seq, t)
-    measure = P[P_MEASURE] > 0.0
+    measure = P[LP.measure] > 0.0
     if gone and not measure:
-        st[S_LOST] += 1
+        st[LS.lost] += 1
         return 0
     n = 1
-    if not measure and P[P_DUP] > 0.0 and uniform(key, seq, ST_DUP) < P[P_DUP]:
+    if not measure and P[LP.dup] > 0.0 and uniform(key, seq, ST.dup) < P[LP.dup]:
         n = 2
-        st[S_DUPED] += 1
-    fifo = P[P_FIFO] > 0.0
+        st[LS.duped] += 1
+    fifo = P[LP.fifo] > 0.0
     for c in range(n):
         d = delay_ns(P, key, seq, t, c)
         rel = arrival_ns if measure else arrival_ns + d
         ref = t_send_ns + d
         if fifo:
-            if not measure and rel < st[S_LAST_REL]:
-                rel = st[S_LAST_REL]
-            if ref < st[S_LAST_REF]:
-                ref = st[S_LAST_REF]
-            st[S_LAST_REL] = rel
-            st[S_LAST_REF] = ref
-        st[S_OUT + 1 + 2 * c] = rel
-        st[S_OUT + 2 + 2 * c] = ref - t_send_ns
-    st[S_OUT] = n
+            if not measure and rel < st[LS.last_rel]:
+                rel = st[LS.last_rel]
+            if ref < st[LS.last_ref]:
+                ref = st[LS.last_ref]
+            st[LS.last_rel] = rel
+            st[LS.last_ref] = ref
+        st[LS.copy + 2 * c] = rel
+        st[LS.copy + 1 + 2 * c] = ref - t_send_ns
+    st[LS.copies] = n
     return n
 
 
@@ -208,14 +242,14 @@ class LinkModel:
     summary: dict         # the configured model, for the reports
 
     def new_state(self) -> np.ndarray:
-        st = np.zeros(N_STATE, dtype=np.int64)
-        st.view(np.uint64)[S_KEY] = self.key
+        st = LINK_STATE.zeros(dtype=np.int64)
+        st.view(np.uint64)[LS.key] = self.key
         return st
 
 
 def constant_model(delay_ns: int, source: str = "constant") -> LinkModel:
     P = np.zeros(P_OUT)
-    P[P_BASE], P[P_BASE_NS], P[P_FIFO] = delay_ns * 1e-9, delay_ns, 1.0
+    P[LP.base], P[LP.base_ns], P[LP.fifo] = delay_ns * 1e-9, delay_ns, 1.0
     return LinkModel(P, np.uint64(0), True, int(delay_ns), True, source,
                      {"kind": "constant", "delay_s": delay_ns * 1e-9, "source": source})
 
@@ -229,37 +263,37 @@ def link_model(cfg, sender: str, receiver: str, measure_only: bool = False) -> L
         return constant_model(seconds_to_ns(base), f"delays.{ch}" if lk is None else f"network.{key}")
     d, loss = lk.delay, lk.loss
     P = np.zeros(P_OUT + 2 * len(loss.outages))
-    P[P_BASE], P[P_BASE_NS] = base, seconds_to_ns(base)
-    P[P_JITTER], P[P_DIST], P[P_FLOOR] = d.jitter, (DIST[d.distribution] if d.jitter > 0 else 0), d.floor
+    P[LP.base], P[LP.base_ns] = base, seconds_to_ns(base)
+    P[LP.jitter], P[LP.dist], P[LP.floor] = d.jitter, (DIST[d.distribution] if d.jitter > 0 else 0), d.floor
     tt, tv = np.zeros(1), np.zeros(1)
     if d.profile is not None:
         p = d.profile
         if p.kind == "sine":
-            P[P_PROFILE] = PROF_SINE
-            P[[P_S_OFF, P_S_AMP, P_S_FREQ, P_S_PHASE, P_S_T0, P_S_RAMP]] = (p.offset, p.amplitude, p.freq, p.phase,
-                                                                            p.t0, p.ramp)
-            P[P_S_T1] = -1.0 if p.t1 is None else p.t1
+            P[LP.profile] = PROF_SINE
+            P[[LP.s_off, LP.s_amp, LP.s_freq, LP.s_phase, LP.s_t0, LP.s_ramp]] = (p.offset, p.amplitude, p.freq,
+                                                                                 p.phase, p.t0, p.ramp)
+            P[LP.s_t1] = -1.0 if p.t1 is None else p.t1
         else:
-            P[P_PROFILE] = PROF_TABLE
+            P[LP.profile] = PROF_TABLE
             if p.kind == "waypoints":
                 pts = np.asarray(p.points, dtype=float)
                 tt, tv = pts[:, 0].copy(), pts[:, 1].copy()
             else:
                 tt, tv = read_csv_samples(p, base_dir_of(cfg))
-        if P[P_DIST] == 0:
-            P[P_DIST] = -1            # not constant: the kernel evaluates the profile (no jitter)
-    P[P_LOSS] = loss.p
+        if P[LP.dist] == 0:
+            P[LP.dist] = -1            # not constant: the kernel evaluates the profile (no jitter)
+    P[LP.loss] = loss.p
     if loss.burst is not None:
         b = loss.burst
-        P[[P_GE, P_PGB, P_PBG, P_LG, P_LB]] = (1.0, b.p_gb, b.p_bg, b.loss_good, b.loss_bad)
-    P[P_DUP], P[P_FIFO], P[P_MEASURE] = lk.duplicate, float(lk.ordering == "fifo"), float(measure_only)
-    P[P_NOUT] = len(loss.outages)
+        P[[LP.ge, LP.pgb, LP.pbg, LP.lg, LP.lb]] = (1.0, b.p_gb, b.p_bg, b.loss_good, b.loss_bad)
+    P[LP.dup], P[LP.fifo], P[LP.measure] = lk.duplicate, float(lk.ordering == "fifo"), float(measure_only)
+    P[LP.nout] = len(loss.outages)
     for i, (t0, t1) in enumerate(loss.outages):
         P[P_OUT + 2 * i], P[P_OUT + 2 * i + 1] = t0, t1
     index = DIRECTIONS.index((sender, receiver))
     summary = {"kind": "model", "source": f"network.{key}", **lk.model_dump(mode="json")}
     summary["delay"]["base"] = base
-    P[P_NT], P[P_TAB] = len(tt), len(P)
+    P[LP.nt], P[LP.tab] = len(tt), len(P)
     P = np.concatenate([P, np.asarray(tt, dtype=float), np.asarray(tv, dtype=float)])
-    return LinkModel(P, direction_seed(cfg.timing.seed, index), False, int(P[P_BASE_NS]), lk.ordering == "fifo",
+    return LinkModel(P, direction_seed(cfg.timing.seed, index), False, int(P[LP.base_ns]), lk.ordering == "fifo",
                      f"network.{key}", summary)

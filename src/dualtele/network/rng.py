@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from dualtele.blocks import codes
 from dualtele.jit import kernel
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -21,7 +22,8 @@ S30, S27, S31, S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 INV53 = 1.0 / 9007199254740992.0          # 2^-53
 
 # streams of one message (each draw its own)
-ST_JITTER, ST_JITTER2, ST_TAIL, ST_LOSS, ST_GE, ST_GE_LOSS, ST_DUP, ST_DUP_JITTER, ST_DUP_JITTER2, ST_DUP_TAIL = range(10)
+ST = codes("random stream", ("jitter", "jitter2", "tail", "loss", "ge", "ge_loss", "dup", "dup_jitter", "dup_jitter2",
+                               "dup_tail"))
 
 
 @kernel

@@ -24,7 +24,7 @@ from dualtele.jit import compile_finished
 from dualtele.nodes.schemes import make_master, make_slave
 from dualtele.runtime import policy
 from dualtele.runtime.loop import NodeLoop
-from dualtele.runtime.policy import EXIT_DIVERGED, EXIT_STOP
+from dualtele.runtime.policy import SPAN_END
 from dualtele.runtime.system import System, compiled_only
 from dualtele.topology import NODES
 from dualtele.transport.delay import seconds_to_ns
@@ -257,9 +257,9 @@ def _advance(system, order, bus, k: int, n_ticks: int, Ts_ns: int, observers):
     if system is not None:
         k_next, why, node, code = system.span(k, n_ticks + 1, observers)
         last = k_next - 1
-        if why == EXIT_DIVERGED:
+        if why == SPAN_END.diverged:
             diverged = policy.at(last * Ts_ns, order[node].check(order[node].row))
-        elif why == EXIT_STOP:
+        elif why == SPAN_END.stop:
             safety_stop = policy.stop_words(order[node], code, last * Ts_ns)
         return last, k_next, diverged, safety_stop, True
     ended = _tick(order, bus, k * Ts_ns)

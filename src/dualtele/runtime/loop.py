@@ -19,7 +19,7 @@ from dualtele.io.timeseries import Columns
 from dualtele.messages.admission import rule_from_config
 from dualtele.messages.validate import limit_vectors
 from dualtele.network.model import link_model
-from dualtele.runtime.step import NI_REJ, NOT_RECORDED, NodeArrays, node_step_at
+from dualtele.runtime.step import NI, NOT_RECORDED, NodeArrays, node_step_at
 from dualtele.safety.divergence import DivergenceCheck
 from dualtele.topology import ROLE, layout, peers
 from dualtele.transport.inbox import Inbox
@@ -122,7 +122,7 @@ class NodeLoop:
         row = self.row
         self.command(row[self.cmd])
         self.publish(self.node, self.arrays.pub.tobytes(), t_ns)
-        if self.arrays.ni[NI_REJ]:               # the poll held rejected messages: name them
+        if self.arrays.ni[NI.rej]:               # the poll held rejected messages: name them
             self.inbox.drain()
         why = None
         period = None

@@ -12,11 +12,12 @@ runtime/realtime.py):
 
 from __future__ import annotations
 
+from dualtele.blocks import codes
 from dualtele.jit import kernel
 from dualtele.safety.state import STOP_NONE, stop_code
 
 # why a compiled span of ticks ended (runtime/system.py)
-EXIT_SPAN, EXIT_GROW, EXIT_EVENTS, EXIT_DIVERGED, EXIT_STOP = range(5)
+SPAN_END = codes("span end", ("span", "grow", "events", "diverged", "stop"))
 
 
 @kernel

@@ -20,16 +20,28 @@ from __future__ import annotations
 
 import numpy as np
 
+from dualtele.blocks import Block, Field
 from dualtele.jit import kernel
 from dualtele.messages.codec import HEADER, MAGIC, SENDER_IDS, VERSION, kind_of
 from dualtele.nodes.laws import law_tick
 from dualtele.runtime.table import AddressTable, view1, view2, view3
 from dualtele.safety.divergence import row_beyond
-from dualtele.safety.state import GF_FADE, GI_LIMITED, GI_RAMP_DONE, GI_RAMP_TICKS, GI_SAFE, GI_STOPPING, guard_update
-from dualtele.transport.channel import CI_REJ, CI_REJ_LOST, links, poll
+from dualtele.safety.state import GF, GI, guard_update
+from dualtele.transport.channel import CI, links, poll
 
-(NI_K, NI_SEQ, NI_LAW, NI_DEC, NI_SAT, NI_SENT0, NI_NSENT, NI_CMD0, NI_NCMD, NI_REJ) = range(10)
-N_NI = 10                # NI_REJ: rejected messages the poll holds for the shell to name (0: no drain needed)
+NODE_INTS = Block("node ints", (                 # ni: a node's step counters and layout (int64)
+    Field("k", 1, "ticks", "the ticks stepped"),
+    Field("seq", 1, "-", "the sequence number of the last message published"),
+    Field("law", 1, "-", "the law's id (nodes/laws.py law_tick)"),
+    Field("dec", 1, "ticks", "output.decimate: every dec-th tick is recorded"),
+    Field("sat", 1, "-", "the row's column of the saturation flag"),
+    Field("sent0", 1, "-", "the row's first column of the sent block"),
+    Field("nsent", 1, "-", "the sent block's width"),
+    Field("cmd0", 1, "-", "the row's first column of the device command"),
+    Field("ncmd", 1, "-", "the command's width"),
+    Field("rej", 1, "-", "rejected messages the poll holds for the shell to name (0: no drain needed)"),
+))
+NI = NODE_INTS.at
 NOT_RECORDED = -3
 POLL_AGAIN = -4          # the ring of rejected messages is full: name them, then step again (same t_ns)
 
@@ -49,30 +61,30 @@ def node_step(t_ns, ni, row, law, dev, ch, grd, pub, chk, lk):
     links(ci, adm, arr, rel)
     held = 0
     for q in range(ci.shape[0]):
-        held += ci[q, CI_REJ] + ci[q, CI_REJ_LOST]
-    ni[NI_REJ] = held
-    was = gi[GI_SAFE] > 0
+        held += ci[q, CI.rej] + ci[q, CI.rej_lost]
+    ni[NI.rej] = held
+    was = gi[GI.safe] > 0
     g = guard_update(gi, gf, ev, t_ns, arr, rel)
-    safe = gi[GI_SAFE] > 0
-    law_tick(ni[NI_LAW], p, s, coef, tm, ix, obs, tr, row, t_ns * 1e-9, g, safe, (safe and not was) or ni[NI_K] == 0)
-    c0, nc = ni[NI_CMD0], ni[NI_NCMD]
-    fade = gf[GF_FADE]
+    safe = gi[GI.safe] > 0
+    law_tick(ni[NI.law], p, s, coef, tm, ix, obs, tr, row, t_ns * 1e-9, g, safe, (safe and not was) or ni[NI.k] == 0)
+    c0, nc = ni[NI.cmd0], ni[NI.ncmd]
+    fade = gf[GF.fade]
     if fade < 1.0:
         for i in range(c0, c0 + nc):
             row[i] *= fade
-    if row[ni[NI_SAT]] > 0.0:
-        gi[GI_LIMITED] += 1
-    ni[NI_SEQ] += 1
-    pub[8:16].view(np.uint64)[0] = np.uint64(ni[NI_SEQ])
+    if row[ni[NI.sat]] > 0.0:
+        gi[GI.limited] += 1
+    ni[NI.seq] += 1
+    pub[8:16].view(np.uint64)[0] = np.uint64(ni[NI.seq])
     pub[16:24].view(np.int64)[0] = t_ns
-    s0 = ni[NI_SENT0]
+    s0 = ni[NI.sent0]
     v = pub[24:].view(np.float64)
-    for i in range(ni[NI_NSENT]):
+    for i in range(ni[NI.nsent]):
         v[i] = row[s0 + i]
-    k = ni[NI_K]
-    ni[NI_K] = k + 1
-    last = gi[GI_STOPPING] > 0 and gi[GI_RAMP_TICKS] - gi[GI_RAMP_DONE] == 0
-    if k % ni[NI_DEC] == 0 or last:
+    k = ni[NI.k]
+    ni[NI.k] = k + 1
+    last = gi[GI.stopping] > 0 and gi[GI.ramp_ticks] - gi[GI.ramp_done] == 0
+    if k % ni[NI.dec] == 0 or last:
         return row_beyond(row, cidx, clim)
     return NOT_RECORDED
 
@@ -109,16 +121,16 @@ class NodeArrays:
     def __init__(self, cfg, core, row, inbox, check):
         lay = core.layout
         cmd = core.cmd
-        self.ni = np.zeros(N_NI, np.int64)
-        self.ni[NI_LAW], self.ni[NI_DEC], self.ni[NI_SAT] = core.law_id, cfg.output.decimate, \
+        self.ni = NODE_INTS.zeros(dtype=np.int64)
+        self.ni[NI.law], self.ni[NI.dec], self.ni[NI.sat] = core.law_id, cfg.output.decimate, \
             lay["saturated"]
-        self.ni[NI_SENT0], self.ni[NI_NSENT] = lay.sent.start, lay.sent.stop - lay.sent.start
-        self.ni[NI_CMD0], self.ni[NI_NCMD] = cmd.start, cmd.stop - cmd.start
+        self.ni[NI.sent0], self.ni[NI.nsent] = lay.sent.start, lay.sent.stop - lay.sent.start
+        self.ni[NI.cmd0], self.ni[NI.ncmd] = cmd.start, cmd.stop - cmd.start
         self.row = row
         self.core, self.inbox, self.guard = core, inbox, core.guard
         self.law = (core.P, core.S, core.coef, core.T, core.ix)
         self.grd = core.guard.arrays()
-        self.pub = np.zeros(HEADER.size + 8 * int(self.ni[NI_NSENT]), np.uint8)
+        self.pub = np.zeros(HEADER.size + 8 * int(self.ni[NI.nsent]), np.uint8)
         self.pub[:8] = np.frombuffer(HEADER.pack(MAGIC, VERSION, kind_of(core.name, cfg.scheme),
                                                  SENDER_IDS[core.name], 0, 0, 0)[:8], np.uint8)
         self.chk = (check.idx, check.lim)

@@ -21,27 +21,34 @@ import threading
 
 import numpy as np
 
+from dualtele.blocks import Block, Field
 from dualtele.devices.plant import plant_advance
 from dualtele.jit import kernel
-from dualtele.runtime.policy import EXIT_DIVERGED, EXIT_EVENTS, EXIT_GROW, EXIT_SPAN, EXIT_STOP, stop_check  # noqa: F401
-from dualtele.runtime.step import NI_CMD0, NI_NCMD, NOT_RECORDED, POLL_AGAIN, node_step
-from dualtele.safety.state import GI_NEV, N_EV
-from dualtele.transport.channel import CI_COUNT, CI_REJ, CI_REJ_LOST, offer
+from dualtele.runtime.policy import SPAN_END, stop_check  # noqa: F401
+from dualtele.runtime.step import NI, NOT_RECORDED, POLL_AGAIN, node_step
+from dualtele.safety.state import GI, N_EV
+from dualtele.transport.channel import CI, offer
 
-R_NEXT, R_EXIT, R_NODE, R_CODE = range(4)        # run_ticks' outcome
+SPAN_OUT = Block("span outcome", (              # run_ticks' out (int64)
+    Field("next", 1, "-", "the next tick"),
+    Field("exit", 1, "-", "why the span ended (SPAN_END)"),
+    Field("node", 1, "-", "the node that diverged or asked to stop (-1: none)"),
+    Field("code", 1, "-", "its stop code (safety/state.py STOP_*)"),
+))
+RO = SPAN_OUT.at
 
 
 @kernel
 def _room(nd):
-    """EXIT_SPAN when the node's lines have room for a tick's copies and its event queue for
+    """SPAN_END.span when the node's lines have room for a tick's copies and its event queue for
     a tick's events, else why not."""
     ci, lq = nd[3][0], nd[3][1]
     for q in range(ci.shape[0]):
-        if ci[q, CI_COUNT] + 2 > lq.shape[1]:
-            return EXIT_GROW
-    if nd[4][0][GI_NEV] > N_EV - 8:
-        return EXIT_EVENTS
-    return EXIT_SPAN
+        if ci[q, CI.count] + 2 > lq.shape[1]:
+            return SPAN_END.grow
+    if nd[4][0][GI.nev] > N_EV - 8:
+        return SPAN_END.events
+    return SPAN_END.span
 
 
 @kernel
@@ -54,11 +61,11 @@ def _node_tick(t_ns, j, nd, dv, z, rec, nrec, n):
     while v == POLL_AGAIN:                       # (garbage never travels here: counted, unnamed)
         ci = ch[0]
         for q in range(ci.shape[0]):
-            ci[q, CI_REJ_LOST] += ci[q, CI_REJ]
-            ci[q, CI_REJ] = 0
+            ci[q, CI.rej_lost] += ci[q, CI.rej]
+            ci[q, CI.rej] = 0
         v = node_step(t_ns, ni, row, law, (obs, tr), ch, grd, pub, chk, lk)
-    c0 = ni[NI_CMD0]
-    for i in range(ni[NI_NCMD]):
+    c0 = ni[NI.cmd0]
+    for i in range(ni[NI.ncmd]):
         cmd[i] = row[c0 + i]
     bad = False
     if v != NOT_RECORDED:
@@ -80,8 +87,8 @@ def run_ticks(k0, k1, ts_ns, nodes, devs, route, rec, nrec, noise, out):
     guard, pub, check, links); devs[n]: (coef, dp, lp, st, tm, cmd, obs, tr, rest, exo, intent
     row of tick k0); noise[n]: the span's sensor-noise rows (one row: noise-free);
     route[n, m]: receiver m's peer index of sender n (-1: itself); rec[n]: the span's
-    recorded rows, nrec[n] how many. out: R_* (the next tick, why the span ended, ...)."""
-    out[R_EXIT], out[R_NODE], out[R_CODE] = EXIT_SPAN, -1, 0
+    recorded rows, nrec[n] how many. out: SPAN_OUT (the next tick, why the span ended, ...)."""
+    out[RO.exit], out[RO.node], out[RO.code] = SPAN_END.span, -1, 0
     n0, n1, n2 = nodes                            # unpacked once: no tuple indexed by a variable per tick
     d0, d1, d2 = devs
     r0, r1, r2 = rec
@@ -89,12 +96,12 @@ def run_ticks(k0, k1, ts_ns, nodes, devs, route, rec, nrec, noise, out):
     k = k0
     while k < k1:
         why = _room(n0)
-        if why == EXIT_SPAN:
+        if why == SPAN_END.span:
             why = _room(n1)
-        if why == EXIT_SPAN:
+        if why == SPAN_END.span:
             why = _room(n2)
-        if why != EXIT_SPAN:
-            out[R_EXIT] = why
+        if why != SPAN_END.span:
+            out[RO.exit] = why
             break
         t_ns = k * ts_ns
         j = k - k0
@@ -107,7 +114,7 @@ def run_ticks(k0, k1, ts_ns, nodes, devs, route, rec, nrec, noise, out):
             div = 2
         k += 1
         if div >= 0:
-            out[R_EXIT], out[R_NODE] = EXIT_DIVERGED, div
+            out[RO.exit], out[RO.node] = SPAN_END.diverged, div
             break
         _deliver(n0[5], n1[3], route[0, 1], t_ns)     # the bus: every publication to the other two
         _deliver(n0[5], n2[3], route[0, 2], t_ns)
@@ -117,9 +124,9 @@ def run_ticks(k0, k1, ts_ns, nodes, devs, route, rec, nrec, noise, out):
         _deliver(n2[5], n1[3], route[2, 1], t_ns)
         node, code = stop_check(n0[4][0], n1[4][0], n2[4][0], t_ns)
         if node >= 0:
-            out[R_EXIT], out[R_NODE], out[R_CODE] = EXIT_STOP, node, code
+            out[RO.exit], out[RO.node], out[RO.code] = SPAN_END.stop, node, code
             break
-    out[R_NEXT] = k
+    out[RO.next] = k
 
 
 SPAN = 4096                 # ticks a span of the lock-step fast path runs at most
@@ -152,7 +159,7 @@ class System:
             for m, lp in enumerate(self.loops):
                 if m != n:
                     self.route[n, m] = lp.inbox.peers.index(s)
-        self.out = np.zeros(4, np.int64)
+        self.out = SPAN_OUT.zeros(dtype=np.int64)
         self.nrec = np.zeros(3, np.int64)
         self.rec = tuple(np.zeros((span, len(lp.row))) for lp in self.loops)
         self.warm_up()
@@ -190,13 +197,13 @@ class System:
         return tuple(devs), tuple(noise), k1
 
     def span(self, k0: int, k1: int, observers=()) -> tuple[int, int, int, int]:
-        """Step ticks k0 .. up to k1 - 1: (next tick, why it ended (runtime/policy.py EXIT_*),
+        """Step ticks k0 .. up to k1 - 1: (next tick, why it ended (runtime/policy.py SPAN_END),
         the node that diverged or asked to stop, the stop code)."""
         k1 = min(k1, k0 + self.max_span)
         devs, noise, k1 = self._devices(k0, k1)
         self.nrec[:] = 0
         run_ticks(k0, k1, self.ts_ns, self._nodes(), devs, self.route, self.rec, self.nrec, noise, self.out)
-        k, why, node, code = (int(v) for v in self.out)
+        k, why, node, code = (int(self.out[i]) for i in (RO.next, RO.exit, RO.node, RO.code))
         with self._sigint:           # a Ctrl-C now waits until every node has its span (raise_deferred)
             for lp in self.loops:
                 d = lp.device
@@ -206,7 +213,7 @@ class System:
                 lp.guard.drain()
                 lp.inbox.drain()
             self._hand_rows(observers)
-        if why == EXIT_GROW:
+        if why == SPAN_END.grow:
             for lp in self.loops:
                 lp.inbox.arrays.grow()
         return k, why, node, code

@@ -68,21 +68,21 @@ class SafetyGuard:
         command) falls linearly to 0 at the `ticks`-th update (at least one)."""
         if self.stopping is None:
             self.stopping = why
-            self.gi[Z.GI_STOPPING] = 1
-            self.gi[Z.GI_RAMP_TICKS] = max(1, int(ticks))
-            self.gi[Z.GI_QUIET] = -1
+            self.gi[Z.GI.stopping] = 1
+            self.gi[Z.GI.ramp_ticks] = max(1, int(ticks))
+            self.gi[Z.GI.quiet] = -1
 
     @property
     def ramp_left(self) -> int:
         """Stop-ramp updates still to come (0 once the command is zero; 0 when not stopping)."""
         gi = self.gi
-        return int(gi[Z.GI_RAMP_TICKS] - gi[Z.GI_RAMP_DONE]) if self.stopping is not None else 0
+        return int(gi[Z.GI.ramp_ticks] - gi[Z.GI.ramp_done]) if self.stopping is not None else 0
 
     def mark_lost(self, peer: str) -> None:
         """The runtime saw the peer's liveliness token go (called from the node loop)."""
         if peer in self.peers:
-            self.gi[Z.GI_STATUS + 3 * self.peers.index(peer) + 1] = 1
-        self.gi[Z.GI_QUIET] = -1
+            self.gi[Z.GI_PEERS + Z.GP_WIDTH * self.peers.index(peer) + Z.GP.lost] = 1
+        self.gi[Z.GI.quiet] = -1
 
     def update(self, t_ns: int, links) -> float:
         """One tick from `links` (peer -> (last arrival, last release), None before the first;
@@ -103,8 +103,9 @@ class SafetyGuard:
 
     def drain(self) -> None:
         """Turn the events the compiled update queued into dicts."""
-        n = int(self.gi[Z.GI_NEV])
-        for t, kind, a, b, c, d in self.ev[:n].tolist():
+        n = int(self.gi[Z.GI.nev])
+        E = Z.EV
+        for t, kind, a, b, c, d in self.ev[:n][:, [E.t, E.kind, E.a, E.b, E.c, E.d]].tolist():
             if kind == Z.EV_PEER:
                 self._events.append({"t_s": t * 1e-9, "peer": self.peers[a], "from": Z.STATUS[b], "to": Z.STATUS[c]})
             else:
@@ -112,42 +113,42 @@ class SafetyGuard:
                 bad = [f"{p} {Z.STATUS[s]}" for p, s in zip(self.peers, st) if s != Z.OK_]
                 self._events.append({"t_s": t * 1e-9, "safe": bool(a), "why": ", ".join(bad) or
                                      (f"stopping: {self.stopping}" if d else "all peers ok")})
-        self.gi[Z.GI_NEV] = 0
+        self.gi[Z.GI.nev] = 0
 
     @property
     def safe(self) -> bool:
-        return bool(self.gi[Z.GI_SAFE])
+        return bool(self.gi[Z.GI.safe])
 
     @property
     def g(self) -> float:
-        return float(self.gf[Z.GF_G])
+        return float(self.gf[Z.GF.g])
 
     @property
     def fade(self) -> float:
-        return float(self.gf[Z.GF_FADE])
+        return float(self.gf[Z.GF.fade])
 
     @property
     def episodes(self) -> int:
-        return int(self.gi[Z.GI_EPISODES])
+        return int(self.gi[Z.GI.episodes])
 
     @property
     def safe_ticks(self) -> int:
-        return int(self.gi[Z.GI_SAFE_TICKS])
+        return int(self.gi[Z.GI.safe_ticks])
 
     @property
     def limited(self) -> int:
         """Ticks whose command hit the force / torque limit."""
-        return int(self.gi[Z.GI_LIMITED])
+        return int(self.gi[Z.GI.limited])
 
     @property
     def first_lost(self) -> tuple[str, int] | None:
-        q = int(self.gi[Z.GI_FL_PEER])
-        return (self.peers[q], int(self.gi[Z.GI_FL_T])) if q >= 0 else None
+        q = int(self.gi[Z.GI.fl_peer])
+        return (self.peers[q], int(self.gi[Z.GI.fl_t])) if q >= 0 else None
 
     @property
     def first_stale(self) -> tuple[str, int] | None:
-        q = int(self.gi[Z.GI_FS_PEER])
-        return (self.peers[q], int(self.gi[Z.GI_FS_T])) if q >= 0 else None
+        q = int(self.gi[Z.GI.fs_peer])
+        return (self.peers[q], int(self.gi[Z.GI.fs_t])) if q >= 0 else None
 
     def stop_reason(self, t_ns: int) -> str | None:
         """Why the run should stop now (None: keep going, or already stopping)."""
@@ -162,7 +163,7 @@ class SafetyGuard:
             first = (self.first_lost or ("",))[0]
             peers = sorted((p for p in self.peers if status[p] == LOST), key=lambda p: p != first)   # the first lost first
             silent = [p for p in peers if p in self.watch.silent]
-            at = f"at t = {int(self.gi[Z.GI_LOST_SINCE]) * 1e-9:.3f} s"
+            at = f"at t = {int(self.gi[Z.GI.lost_since]) * 1e-9:.3f} s"
             why = f"liveliness token dropped {at}"
             if silent:
                 why = "; ".join(([] if len(silent) == len(peers) else ["liveliness token dropped"]) + [
@@ -172,7 +173,7 @@ class SafetyGuard:
             return f"lost peer {', '.join(peers)} ({why}); held safe, stopped"
         peers = [p for p in self.peers if status[p] == STALE]
         return (f"lost peer {', '.join(peers)} (no data for {self.cfg.stale_gap:g} s at t = "
-                f"{int(self.gi[Z.GI_STALE_SINCE]) * 1e-9:.3f} s; safety.on_stale = stop)")
+                f"{int(self.gi[Z.GI.stale_since]) * 1e-9:.3f} s; safety.on_stale = stop)")
 
     def summary(self) -> dict:
         fl = self.first_lost

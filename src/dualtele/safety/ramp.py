@@ -7,29 +7,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualtele.safety.state import GF_DOWN, GF_G, GF_UP, engage
+from dualtele.safety.state import GF, engage
 
 
 class Engagement:
-    """The factor's state (safety/state.py GF_*, stepped by the compiled `engage` the node step runs)."""
+    """The factor's state (safety/state.py GUARD_FLOATS, stepped by the compiled `engage` the node step runs)."""
 
     def __init__(self, ramp_in_s: float, ramp_out_s: float, Ts: float, g0: float = 0.0):
         self.gf = np.zeros(4)
-        self.gf[GF_UP] = 1.0 if ramp_in_s <= 0 else Ts / ramp_in_s       # per tick
-        self.gf[GF_DOWN] = 1.0 if ramp_out_s <= 0 else Ts / ramp_out_s
-        self.gf[GF_G] = float(g0)
+        self.gf[GF.up] = 1.0 if ramp_in_s <= 0 else Ts / ramp_in_s       # per tick
+        self.gf[GF.down] = 1.0 if ramp_out_s <= 0 else Ts / ramp_out_s
+        self.gf[GF.g] = float(g0)
 
     @property
     def up(self) -> float:
-        return float(self.gf[GF_UP])
+        return float(self.gf[GF.up])
 
     @property
     def down(self) -> float:
-        return float(self.gf[GF_DOWN])
+        return float(self.gf[GF.down])
 
     @property
     def g(self) -> float:
-        return float(self.gf[GF_G])
+        return float(self.gf[GF.g])
 
     def step(self, safe: bool) -> float:
         return float(engage(self.gf, safe))

@@ -35,21 +35,21 @@ class PeerFlags:
 
     def _flag(self, k: int) -> set[str]:
         gi = self.gi
-        return {p for q, p in enumerate(self.peers) if gi[Z.GI_STATUS + 3 * q + k]}
+        return {p for q, p in enumerate(self.peers) if gi[Z.GI_PEERS + Z.GP_WIDTH * q + k]}
 
     @property
     def status(self) -> dict[str, str]:
         gi = self.gi
-        return {p: Z.STATUS[gi[Z.GI_STATUS + 3 * q]] for q, p in enumerate(self.peers)}
+        return {p: Z.STATUS[gi[Z.GI_PEERS + Z.GP_WIDTH * q + Z.GP.status]] for q, p in enumerate(self.peers)}
 
     @property
     def lost(self) -> set[str]:
-        return self._flag(1)
+        return self._flag(Z.GP.lost)
 
     @property
     def silent(self) -> set[str]:
         """Lost because nothing was ever heard from them."""
-        return self._flag(2)
+        return self._flag(Z.GP.silent)
 
     def bad(self) -> list[str]:
         st = self.status
@@ -66,7 +66,7 @@ class Watchdog(PeerFlags):
 
     def mark_lost(self, peer: str) -> None:
         if peer in self.peers:
-            self.gi[Z.GI_STATUS + 3 * self.peers.index(peer) + 1] = 1
+            self.gi[Z.GI_PEERS + Z.GP_WIDTH * self.peers.index(peer) + Z.GP.lost] = 1
 
     def _stamps(self, links: dict) -> tuple[np.ndarray, np.ndarray]:
         get = [links.get(p, (None, None)) for p in self.peers]
@@ -75,9 +75,11 @@ class Watchdog(PeerFlags):
 
     def update(self, t_ns: int, links: dict[str, tuple[int | None, int | None]]) -> dict[str, tuple[str, str]]:
         """New status of every peer at time t_ns; returns the changes {peer: (old, new)}."""
-        self.gi[Z.GI_NEV] = 0
+        self.gi[Z.GI.nev] = 0
         Z.watch(self.gi, self.ev, t_ns, *self._stamps(links))
-        return {self.peers[q]: (Z.STATUS[b], Z.STATUS[c]) for _, _, q, b, c, _ in self.ev[:self.gi[Z.GI_NEV]].tolist()}
+        E = Z.EV
+        rows = self.ev[:self.gi[Z.GI.nev]][:, [E.a, E.b, E.c]].tolist()
+        return {self.peers[q]: (Z.STATUS[b], Z.STATUS[c]) for q, b, c in rows}
 
     def quiet_until(self, links: dict) -> int:
         """The last time [ns] at which, with these stamps, every peer not lost is still ok

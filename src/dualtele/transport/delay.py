@@ -22,7 +22,7 @@ from typing import Any
 
 
 from dualtele.config import Delays
-from dualtele.network.model import S_DUPED, S_LOST, S_OUT, LinkModel, constant_model, decide_message
+from dualtele.network.model import LS, LinkModel, constant_model, decide_message
 from dualtele.topology import channel
 from dualtele.units import seconds_to_ns  # noqa: F401  (re-exported: the runners import it from here)
 
@@ -92,16 +92,16 @@ class Shim:
         st = self.state
         n = decide_message(m.P, st, payload, arrival_ns)
         for c in range(n):
-            self.line.push_at(int(st[S_OUT + 1 + 2 * c]), (arrival_ns, int(st[S_OUT + 2 + 2 * c]), payload))
+            self.line.push_at(int(st[LS.copy + 2 * c]), (arrival_ns, int(st[LS.copy + 1 + 2 * c]), payload))
         return n
 
     @property
     def lost(self) -> int:
-        return int(self.state[S_LOST])
+        return int(self.state[LS.lost])
 
     @property
     def duplicated(self) -> int:
-        return int(self.state[S_DUPED])
+        return int(self.state[LS.duped])
 
     def ready(self, now_ns: int) -> bool:
         return self.line.ready(now_ns)

@@ -28,8 +28,8 @@ import numpy as np
 
 from dualtele.messages.admission import NO_RULE
 from dualtele.messages.codec import HEADER, MAGIC, SENDER_IDS, VERSION, DecodeError, decode, kind_of
-from dualtele.messages.validate import N_STATE, S_RELEASE, S_SEQ, S_STAMP, VERDICTS
-from dualtele.network.hist import G_LAST_REL, new_arrays
+from dualtele.messages.validate import ADM, ADMISSION_STATE, VERDICTS
+from dualtele.network.hist import GR, new_arrays
 from dualtele.network.model import LinkModel, constant_model
 from dualtele.topology import layout, payload_size
 from dualtele.transport import channel as C
@@ -51,10 +51,10 @@ class ChannelArrays:
                  capacity: int = CAPACITY):
         nq, nv = len(models), max(sizes)
         slot = HEADER.size + 8 * nv + C.SLOT_EXTRA
-        self.ci = np.zeros((nq, C.N_CI), np.int64)
-        self.lq = np.zeros((nq, capacity, 4), np.int64)
+        self.ci = C.CHANNEL_INTS.zeros(nq, dtype=np.int64)
+        self.lq = C.LINE_SLOT.zeros(nq, capacity, dtype=np.int64)
         self.lb = np.zeros((nq, capacity, slot), np.uint8)
-        self.adm = np.zeros((nq, N_STATE), np.int64)
+        self.adm = ADMISSION_STATE.zeros(nq, dtype=np.int64)
         H0, A0, G0 = new_arrays()                                        # one channel's, for the shapes
         self.H = np.zeros((nq,) + H0.shape, np.int64)                    # zero pages: touched lazily
         self.A = np.repeat(A0[None], nq, axis=0)
@@ -71,9 +71,9 @@ class ChannelArrays:
         self.rjl = np.zeros((nq, C.N_REJ, 2), np.int64)
         for q, m in enumerate(models):
             ci = self.ci[q]
-            ci[C.CI_FIFO], ci[C.CI_PLAIN], ci[C.CI_BASE] = m.fifo, m.plain, m.base_ns
-            ci[C.CI_SIZE], ci[C.CI_NV], ci[C.CI_RXCOL] = HEADER.size + 8 * sizes[q], sizes[q], rxcols[q]
-            ci[C.CI_WITH_ERR], ci[C.CI_WINDOW] = with_error, STAMP_WINDOW_NS
+            ci[C.CI.fifo], ci[C.CI.plain], ci[C.CI.base] = m.fifo, m.plain, m.base_ns
+            ci[C.CI.size], ci[C.CI.nv], ci[C.CI.rxcol] = HEADER.size + 8 * sizes[q], sizes[q], rxcols[q]
+            ci[C.CI.with_err], ci[C.CI.window] = with_error, STAMP_WINDOW_NS
             self.lim[q, :sizes[q]] = limits[q]
             self.netP[q, :len(m.P)] = m.P
 
@@ -86,12 +86,12 @@ class ChannelArrays:
     def grow(self) -> None:
         """Twice the room in every line, the held messages kept in their order."""
         nq, cap, _ = self.lq.shape
-        lq = np.zeros((nq, 2 * cap, 4), np.int64)
+        lq = C.LINE_SLOT.zeros(nq, 2 * cap, dtype=np.int64)
         lb = np.zeros((nq, 2 * cap, self.lb.shape[2]), np.uint8)
         for q in range(nq):
-            idx = (self.ci[q, C.CI_HEAD] + np.arange(self.ci[q, C.CI_COUNT])) % cap
+            idx = (self.ci[q, C.CI.head] + np.arange(self.ci[q, C.CI.count])) % cap
             lq[q, :len(idx)], lb[q, :len(idx)] = self.lq[q, idx], self.lb[q, idx]
-            self.ci[q, C.CI_HEAD] = 0
+            self.ci[q, C.CI.head] = 0
         self.lq, self.lb = lq, lb
 
 
@@ -103,17 +103,17 @@ class Line:
         self.delay_ns = model.base_ns
 
     def __len__(self) -> int:
-        return int(self._a.ci[self.q, C.CI_COUNT])
+        return int(self._a.ci[self.q, C.CI.count])
 
     @property
     def lost(self) -> int:
-        from dualtele.network.model import S_LOST
-        return int(self._a.netS[self.q, S_LOST])
+        from dualtele.network.model import LS
+        return int(self._a.netS[self.q, LS.lost])
 
     @property
     def duplicated(self) -> int:
-        from dualtele.network.model import S_DUPED
-        return int(self._a.netS[self.q, S_DUPED])
+        from dualtele.network.model import LS
+        return int(self._a.netS[self.q, LS.duped])
 
 
 class PeerChannel:
@@ -123,7 +123,7 @@ class PeerChannel:
         a = inbox.arrays
         self.inbox, self.q, self.peer, self.limits, self.kinds = inbox, q, peer, limits, kinds
         self.line = Line(a, q, model)
-        c = int(a.ci[q, C.CI_RXCOL])
+        c = int(a.ci[q, C.CI.rxcol])
         self.block = inbox.row[c:c + 1 + len(limits)]
         self.prefix = a.prefix[q]
         self.state = a.adm[q]
@@ -132,16 +132,16 @@ class PeerChannel:
 
     @property
     def received(self) -> int:
-        return int(self.inbox.arrays.ci[self.q, C.CI_RECEIVED])
+        return int(self.inbox.arrays.ci[self.q, C.CI.received])
 
     @property
     def accepted(self) -> int:
-        return int(self.inbox.arrays.ci[self.q, C.CI_ACCEPTED])
+        return int(self.inbox.arrays.ci[self.q, C.CI.accepted])
 
     @property
     def last_arrival_ns(self) -> int | None:
         ci = self.inbox.arrays.ci[self.q]
-        return int(ci[C.CI_LAST_ARR]) if ci[C.CI_HAS_ARR] else None
+        return int(ci[C.CI.last_arr]) if ci[C.CI.has_arr] else None
 
     @property
     def drops(self) -> Counter:
@@ -162,20 +162,20 @@ class PeerChannel:
     @property
     def seq(self) -> int:
         """Sequence number of the newest accepted message (0: none yet)."""
-        return int(self.state.view(np.uint64)[S_SEQ])
+        return int(self.state.view(np.uint64)[ADM.seq])
 
     @property
     def t_send_ns(self) -> int:
-        return int(self.state[S_STAMP])
+        return int(self.state[ADM.stamp])
 
     @property
     def last_release_ns(self) -> int | None:
-        return int(self.state[S_RELEASE]) if self.accepted else None
+        return int(self.state[ADM.release]) if self.accepted else None
 
     @property
     def last_delay_ns(self) -> int | None:
         """Send-to-release delay of the newest accepted message."""
-        return int(self.G[G_LAST_REL] - self.state[S_STAMP]) if self.accepted else None
+        return int(self.G[GR.last_rel] - self.state[ADM.stamp]) if self.accepted else None
 
 
 class Inbox:
@@ -251,9 +251,9 @@ class Inbox:
     def drain(self) -> None:
         """Name the rejected messages the compiled poll held (header or size off) with the codec."""
         a = self.arrays
-        for q in np.flatnonzero(a.ci[:, C.CI_REJ]):
+        for q in np.flatnonzero(a.ci[:, C.CI.rej]):
             ch = self.channels[self.peers[q]]
-            for k in range(int(a.ci[q, C.CI_REJ])):
+            for k in range(int(a.ci[q, C.CI.rej])):
                 n, order = int(a.rjl[q, k, 0]), int(a.rjl[q, k, 1])
                 b = a.rj[q, k, :n].tobytes() if n <= a.rj.shape[2] else a.rj[q, k, :HEADER.size].tobytes()
                 try:
@@ -263,11 +263,11 @@ class Inbox:
                     reason = e.reason
                 got = ch.named.setdefault(reason, [order, 0])
                 got[1] += 1
-            a.ci[q, C.CI_REJ] = 0
-            lost = int(a.ci[q, C.CI_REJ_LOST])
+            a.ci[q, C.CI.rej] = 0
+            lost = int(a.ci[q, C.CI.rej_lost])
             if lost:
-                ch.named.setdefault("invalid", [int(a.ci[q, C.CI_ORD]), 0])[1] += lost
-                a.ci[q, C.CI_REJ_LOST] = 0
+                ch.named.setdefault("invalid", [int(a.ci[q, C.CI.ord]), 0])[1] += lost
+                a.ci[q, C.CI.rej_lost] = 0
 
     def links(self) -> dict[str, tuple[int | None, int | None]]:
         """Per peer (last arrival, last accepted release) on the receiver's clock [ns], None
