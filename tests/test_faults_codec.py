@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from dualtele.config import Experiment, Safety
 from dualtele.messages.codec import HEADER, SIZES, VERSION, DecodeError, decode, encode
-from dualtele.messages.validate import REASONS, limit_vectors, make_validator
+from dualtele.messages.validate import LIMIT_REASONS, limit_vectors, make_validator
 from dualtele.topology import layout, payload_size, sent_signals
 from dualtele.transport.inbox import Inbox
 
@@ -136,7 +136,7 @@ def check_inbox(inbox: Inbox) -> list:
     """Counters add up on every channel; returns nothing: assertion helper."""
     for p, ch in inbox.channels.items():
         assert ch.received == ch.accepted + sum(ch.drops.values()) + len(ch.line), (p, ch.received, ch.drops)
-        assert set(ch.drops) <= DECODE_REASONS | SEQ_REASONS | set(REASONS), ch.drops
+        assert set(ch.drops) <= DECODE_REASONS | SEQ_REASONS | set(LIMIT_REASONS), ch.drops
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

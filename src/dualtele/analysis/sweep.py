@@ -28,7 +28,7 @@ from dualtele.analysis.points import ANALYTIC_COLUMNS, SIM_COLUMNS, PointTask
 from dualtele.analysis.sweepid import check_resume, identity, recorded
 from dualtele.io.rundir import write_json_atomic
 
-VERDICTS = ("stable", "unstable", "undecided")
+STABILITY_VERDICTS = ("stable", "unstable", "undecided")
 TEXT_COLUMNS = {"verdict", "fr_reason", "diverged", "an_dominant"}
 
 
@@ -158,7 +158,7 @@ class Sweep:
             "csv": str(self.csv_path), "figure": str(fig), "points": len(self.points),
             "ran": len(todo), "skipped_already_done": len(self.points) - len(todo),
             "backend": ", ".join(sorted(ran_on)) or backend.name, "workers": backend.workers, "wall_s": round(time.perf_counter() - t0, 3),
-            **{v: sum(1 for r in rows if r["verdict"] == v) for v in VERDICTS},
+            **{v: sum(1 for r in rows if r["verdict"] == v) for v in STABILITY_VERDICTS},
             "axes": {a.label: list(a.values) for a in self.axes},
             "failed": len(failures), "failures": failures[:10],
             "base": self.identity,

@@ -21,7 +21,7 @@ from dualtele.config.operators import Pointer, Replay
 DRIVER_NAMES = ("sim", "fake", "touch", "forcedimension", "inverse3", "pointer", "replay")
 DriverName = Literal["sim", "fake", "touch", "forcedimension", "inverse3", "pointer", "replay"]
 Axis = Literal["x", "y", "z"]
-AXES = {"x": 0, "y": 1, "z": 2}
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 Vec3 = Annotated[tuple[StrictFloat, StrictFloat, StrictFloat], Field(strict=False, description="[x, y, z]")]
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dualtele.config.devices import AXES
+from dualtele.config.devices import AXIS_INDEX
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class MapParams:
     def from_config(cls, dev) -> "MapParams":
         m = dev.mapping
         sign = np.array(m.sign, float)
-        return cls((AXES[m.axes[0]], AXES[m.axes[1]]), AXES[m.plane_axis], sign * np.array(m.scale, float), sign,
+        return cls((AXIS_INDEX[m.axes[0]], AXIS_INDEX[m.axes[1]]), AXIS_INDEX[m.plane_axis], sign * np.array(m.scale, float), sign,
                    np.array(m.offset, float), float(dev.force_scale), float(m.plane_position),
                    float(m.plane_stiffness), float(m.plane_damping))
 

@@ -18,9 +18,8 @@ import numpy as np
 
 from dualtele.csvtable import read_timeseries  # noqa: F401 (the reader, kept importable from here)
 from dualtele.io.chunkwriter import ChunkWriter
-from dualtele.topology import layout
+from dualtele.topology import AXES, layout
 
-AXES = ("x", "y")
 FLUSH_S = 0.2              # a node process hands its rows to the CSV writer this often (experiment time)
 
 

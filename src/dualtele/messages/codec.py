@@ -26,20 +26,20 @@ from dualtele.topology import NODES, ROLE, SCHEMES, layout, payload_size
 MAGIC = b"DTEL"
 VERSION = 2
 HEADER = struct.Struct("<4sBBBBQq")
-KINDS = {"master": 1, "slave": 2}
+ROLE_KINDS = {"master": 1, "slave": 2}
 SENDER_IDS = {n: i + 1 for i, n in enumerate(NODES)}
 SENDER_NAMES = {v: k for k, v in SENDER_IDS.items()}
 
 
 def kind_of(node: str, scheme: str = "paper") -> int:
     """The header's kind byte of `node`'s messages under `scheme` (paper: 1 master, 2 slave)."""
-    return KINDS[ROLE[node]] + 2 * SCHEMES.index(scheme)
+    return ROLE_KINDS[ROLE[node]] + 2 * SCHEMES.index(scheme)
 
 
 SCHEME_SIZES = {(n, sc): HEADER.size + 8 * payload_size(n, sc) for n in NODES for sc in SCHEMES}
 SIZES = {n: SCHEME_SIZES[(n, "paper")] for n in NODES}       # the paper scheme's, per sender
 _SCHEME_OF_KIND = {kind_of(n, sc): sc for n in NODES for sc in SCHEMES}
-_ROLE_KIND = {SENDER_IDS[n]: KINDS[ROLE[n]] for n in NODES}
+_ROLE_KIND = {SENDER_IDS[n]: ROLE_KINDS[ROLE[n]] for n in NODES}
 _LE = sys.byteorder == "little"
 
 

@@ -17,7 +17,7 @@ from dualtele.messages.admission import PLAUSIBLE, plausible
 from dualtele.messages.admission import REASONS as RULE_REASONS
 from dualtele.topology import LIMIT_KINDS, NODES, layout
 
-REASONS = tuple(f"absurd_{k}" for k in LIMIT_KINDS)
+LIMIT_REASONS = tuple(f"absurd_{k}" for k in LIMIT_KINDS)
 
 
 @kernel

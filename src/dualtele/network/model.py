@@ -34,7 +34,7 @@ LINK_PARAMS = Block("link params", (           # P (float64), then the outages [
     Field("base", 1, "s", "the base delay"),
     Field("base_ns", 1, "ns", "the base delay"),
     Field("jitter", 1, "s", "the jitter's scale"),
-    Field("dist", 1, "-", "the jitter's DIST (0: none; -1: none, a profile)"),
+    Field("dist", 1, "-", "the jitter's DIST_CODE (0: none; -1: none, a profile)"),
     Field("floor", 1, "s", "the least delay"),
     Field("profile", 1, "-", "PROF_*"),
     Field("s_off", 1, "s", "sine profile: offset"),
@@ -59,7 +59,7 @@ LINK_PARAMS = Block("link params", (           # P (float64), then the outages [
 ))
 LP = LINK_PARAMS.at
 P_OUT = LINK_PARAMS.size        # the outage windows [t0, t1) in pairs; the table from P[LP.tab]
-DIST = {"uniform": 1, "normal": 2, "pareto-normal": 3}
+DIST_CODE = {"uniform": 1, "normal": 2, "pareto-normal": 3}
 PROF_NONE, PROF_SINE, PROF_TABLE = 0, 1, 2
 
 RING = 1024
@@ -264,7 +264,7 @@ def link_model(cfg, sender: str, receiver: str, measure_only: bool = False) -> L
     d, loss = lk.delay, lk.loss
     P = np.zeros(P_OUT + 2 * len(loss.outages))
     P[LP.base], P[LP.base_ns] = base, seconds_to_ns(base)
-    P[LP.jitter], P[LP.dist], P[LP.floor] = d.jitter, (DIST[d.distribution] if d.jitter > 0 else 0), d.floor
+    P[LP.jitter], P[LP.dist], P[LP.floor] = d.jitter, (DIST_CODE[d.distribution] if d.jitter > 0 else 0), d.floor
     tt, tv = np.zeros(1), np.zeros(1)
     if d.profile is not None:
         p = d.profile

@@ -112,7 +112,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     is set aside and removed only once the three nodes have started; if they do not, it is
     put back as it was."""
     from dualtele.io.rundir import SpaceReserve, prepare_run_dir
-    from dualtele.runtime.launcher import ORDER, Launcher
+    from dualtele.runtime.launcher import START_ORDER, Launcher
     from dualtele.viz.rerun_log import RUN_ID_ENV, new_run_id
 
     cfg = load(config, overrides)                       # fail early, once, on a bad config
@@ -133,7 +133,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
     netns, shared, per_node = None, [], {}
 
     def started() -> bool:             # each node makes its CSV at the agreed start (runtime/nodefiles.py)
-        return all((out / f"{n}.csv").exists() for n in ORDER)
+        return all((out / f"{n}.csv").exists() for n in START_ORDER)
 
     def should_stop() -> bool:
         nonlocal previous
@@ -153,7 +153,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
                  + (["--overwrite"] if overwrite else []))     # the nodes then accept other files in --out
         with Launcher(config, out, list(overrides) + shared, extra_args=extra, wrap=netns.wrap() if netns else None,
                       env={RUN_ID_ENV: new_run_id()}) as la:      # one Rerun recording id for the three
-            for n in ORDER:
+            for n in START_ORDER:
                 la.start(n, per_node.get(n, ()))
             codes = la.wait(timeout=limit, should_stop=should_stop)
             if interrupted:
@@ -168,7 +168,7 @@ def launch(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool,
         release_signals()      # Python's defaults for the report
         reserve.release()      # room for the report, should the nodes have filled the disk
         should_stop()          # every node is gone: a run that started discards the earlier one
-        made = [n for n in ORDER if (out / f"{n}.csv").exists()] if previous is None else []
+        made = [n for n in START_ORDER if (out / f"{n}.csv").exists()] if previous is None else []
         if previous is not None:
             previous.restore()
             click.echo(f"launch: the run did not start; {out} holds the earlier run again, as it was", err=True)

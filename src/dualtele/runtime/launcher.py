@@ -52,7 +52,7 @@ def _echo(line: str) -> None:
 
 
 CLI_OF = {"m1": "master1", "m2": "master2", "slave": "slave"}
-ORDER = ("slave", "m1", "m2")
+START_ORDER = ("slave", "m1", "m2")
 
 
 class Launcher:
@@ -134,7 +134,7 @@ class Launcher:
         self._threads.append(t)
         return p
 
-    def start_all(self, order: Sequence[str] = ORDER, gap_s: float = 0.0) -> None:
+    def start_all(self, order: Sequence[str] = START_ORDER, gap_s: float = 0.0) -> None:
         for i, n in enumerate(order):
             if i and gap_s:
                 time.sleep(gap_s)

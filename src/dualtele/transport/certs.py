@@ -14,8 +14,8 @@ import os
 from pathlib import Path
 
 from dualtele.config import ConfigError
+from dualtele.topology import NODES
 
-NODES = ("m1", "m2", "slave")
 
 
 def _write(path: Path, data: bytes, private: bool) -> None:

@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dualtele.config import ConfigError, Experiment, base_dir_of
+from dualtele.topology import NODES
 from dualtele.transport.certs import check_node_certs, check_node_pems
 
-NODES = ("m1", "m2", "slave")
 KEY_FILE_VERSION = 1
 MAX_KEY_FILE = 4096            # a key file is ~90 bytes
 CRED_FD_ENV = "DUALTELE_CREDENTIALS_FD"   # set by `launch`: a pipe holding the run's credentials

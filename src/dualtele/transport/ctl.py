@@ -34,13 +34,14 @@ import json
 import re
 from dataclasses import dataclass
 
+from dualtele.topology import NODES
+
 MAX_BYTES = 1024
 MAX_REASON = 400
 HASH = re.compile(r"^[0-9a-f]{16}$")
 NONCE = re.compile(r"^[0-9a-f]{32}$")      # 16 random bytes; a run id has the same shape
 MAX_ECHO = 4                               # slave nonces a master's ready echoes
 KIND = re.compile(r"^[a-z_]{1,32}$")
-NODES = ("m1", "m2", "slave")
 I64 = 2**63
 
 

@@ -28,12 +28,12 @@ import hmac
 import os
 from dataclasses import dataclass, field
 
+from dualtele.topology import NODES
 from dualtele.transport.certs import check_node_certs
 from dualtele.transport.credentials import (CRED_FD_ENV, Credentials, certs_path, check_credentials,  # noqa: F401
                                             default_key_path, key_path, load_secret, node_credentials,
                                             read_key_file, write_key_file)
 
-NODES = ("m1", "m2", "slave")
 TAG_SIZE = 16
 WARN_NONE = ("transport.security is none: any process that reaches this node's ports can join the "
              "run and command the robots (debugging only; see docs/security.md)")

@@ -36,9 +36,8 @@ import numpy as np
 
 from dualtele.config import base_dir_of, DIRECTIONS, read_csv_samples
 from dualtele.io.timeseries import read_timeseries
+from dualtele.topology import AXES, NODES
 
-AXES = ("x", "y")
-NODES = ("m1", "m2", "slave")
 # the time axes run this fraction past the experiment's end, room for the legends
 X_MARGIN, X_MARGIN_NARROW = 0.2, 0.5
 DARK_BACKGROUND = "#0d0d0d"         # the plot background of the viewer (dark theme), sampled from screenshots
