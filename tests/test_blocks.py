@@ -8,9 +8,15 @@
    vector, the dispatch and the kernel leave the same bits.
 4. An integer block (a node's counters, a channel's line) gives rows of any dtype, and a
    kernel compiled against its offsets reads and writes the fields it names.
+5. No module keeps a positional list by hand (`(A, B, ...) = range(n)`), and no module-level
+   constant name has two meanings (values) in two modules.
 """
 
 from __future__ import annotations
+
+import ast
+import operator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -141,3 +147,88 @@ def test_law_tick_runs_the_law_of_its_id(built, safe):
             law_tick(node.law_id, node.P, b_S, node.coef, b_T, node.ix, obs, tr, b_row, 0.5, g, safe, True)
             assert np.array_equal(a_row, b_row) and np.array_equal(a_S, b_S), (sc, n)
             assert not np.array_equal(a_row, row), (sc, n)       # the tick wrote something
+
+
+# ------------------------------------------------------------------ 5. no hand-kept lists, one meaning per name
+SRC = Path(__file__).resolve().parents[1] / "src" / "dualtele"
+# names a module defines in each of several modules on purpose, each with its own value
+SHARED = {
+    "MASTER", "SLAVE",      # each law module's pair of laws (nodes/*.py), read through the module by nodes/laws.py
+}
+_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.FloorDiv: operator.floordiv,
+        ast.Pow: operator.pow, ast.LShift: operator.lshift, ast.RShift: operator.rshift, ast.BitOr: operator.or_,
+        ast.BitAnd: operator.and_, ast.Mod: operator.mod}
+
+
+def _int(node, env):
+    """The int a constant expression of ints and earlier int constants has, else None."""
+    if isinstance(node, ast.Constant):
+        return node.value if type(node.value) is int else None
+    if isinstance(node, ast.Name):
+        return env.get(node.id)
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.Invert)):
+        v = _int(node.operand, env)
+        return None if v is None else -v if isinstance(node.op, ast.USub) else ~v
+    if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
+        a, b = _int(node.left, env), _int(node.right, env)
+        return None if a is None or b is None else _OPS[type(node.op)](a, b)
+    return None
+
+
+def scan(root: Path):
+    """(range lists, {name: {module: int value}}, {name: {module: source of the value}}) of the
+    module-level ALL_CAPS constants under root."""
+    ranges, ints, texts = [], {}, {}
+    for f in sorted(root.rglob("*.py")):
+        mod, env = str(f.relative_to(root)), {}
+        for st in ast.parse(f.read_text()).body:
+            if not isinstance(st, ast.Assign):
+                continue
+            v = st.value
+            for t in st.targets:
+                if (isinstance(t, (ast.Tuple, ast.List)) and isinstance(v, ast.Call)
+                        and isinstance(v.func, ast.Name) and v.func.id == "range"):
+                    ranges.append(f"{mod}:{st.lineno}")
+                if isinstance(t, ast.Name):
+                    pairs = [(t.id, v)]
+                elif isinstance(t, ast.Tuple) and isinstance(v, ast.Tuple) and len(t.elts) == len(v.elts):
+                    pairs = [(e.id, x) for e, x in zip(t.elts, v.elts) if isinstance(e, ast.Name)]
+                else:
+                    pairs = []
+                for name, x in pairs:
+                    if not name.isupper():
+                        continue
+                    texts.setdefault(name, {})[mod] = ast.unparse(x)
+                    n = _int(x, env)
+                    if n is not None:
+                        env[name] = n
+                        ints.setdefault(name, {})[mod] = n
+    return ranges, ints, texts
+
+
+def _twice(defs):
+    return {k: d for k, d in defs.items() if len(d) > 1 and len(set(d.values())) > 1 and k not in SHARED}
+
+
+def test_the_scan_finds_range_lists_and_names_of_two_meanings(tmp_path):
+    (tmp_path / "a.py").write_text("X_A, X_B = range(2)\nN_X = 2\nK = 1 << 4\nNAMES = ('a',)\n")
+    (tmp_path / "b.py").write_text("N_X = 3\nK = 16\nNAMES = ('b',)\nlow = 1\n")
+    ranges, ints, texts = scan(tmp_path)
+    assert ranges == ["a.py:1"]
+    assert _twice(ints) == {"N_X": {"a.py": 2, "b.py": 3}}
+    assert set(_twice(texts)) == {"N_X", "K", "NAMES"} and "low" not in texts
+
+
+def test_no_module_keeps_a_positional_list_by_hand():
+    ranges, _, _ = scan(SRC)
+    assert not ranges, f"(A, B, ...) = range(n): declare a Block (blocks.py) or codes() instead: {ranges}"
+
+
+def test_no_integer_constant_means_two_things_in_two_modules():
+    _, ints, _ = scan(SRC)
+    assert not _twice(ints), _twice(ints)
+
+
+def test_no_constant_name_means_two_things_in_two_modules():
+    _, _, texts = scan(SRC)
+    assert not _twice(texts), f"rename one, or import the one declaration: {_twice(texts)}"

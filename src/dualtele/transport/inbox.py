@@ -275,7 +275,7 @@ class Inbox:
         return {p: (ch.last_arrival_ns, ch.last_release_ns) for p, ch in self.channels.items()}
 
     def link_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """The same as two arrays (transport/channel.py NONE before the first)."""
+        """The same as two arrays (units.py NONE before the first)."""
         C.links(self.arrays.ci, self.arrays.adm, self._arr, self._rel)
         return self._arr, self._rel
 
