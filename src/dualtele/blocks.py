@@ -6,8 +6,9 @@ use (`block.at`, a namedtuple of ints: numba freezes a global namedtuple of ints
 compiled code as constants, so `p[P.Ts]` costs what `p[6]` did), the size, zeroed vectors or
 tables of such rows of any dtype (`block.zeros(n, dtype=np.int64)`: an int64 block such as a
 node's counters needs the offsets only), and the packing of float64 values by name
-(`block.pack(Ts=..., M=...)`, which refuses an unknown or a missing name). A law's block extends a shared one (`extend`): the shared fields keep their
-offsets, so that a kernel written against the shared block reads any extension.
+(`block.pack(Ts=..., M=...)`, which refuses an unknown or a missing name). A law's block
+extends a shared one (`extend`): the shared fields keep their offsets, so that a kernel
+written against the shared block reads any extension.
 
 An `IndexTable` declares which signals of a node's vector (topology.py) a kernel reads or
 writes, by field name and layout key (`"x_meas"`, `"rx_slave_F_e_used"`; `{me}` and `{other}`

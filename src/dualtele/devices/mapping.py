@@ -40,9 +40,9 @@ class MapParams:
     def from_config(cls, dev) -> "MapParams":
         m = dev.mapping
         sign = np.array(m.sign, float)
-        return cls((AXIS_INDEX[m.axes[0]], AXIS_INDEX[m.axes[1]]), AXIS_INDEX[m.plane_axis], sign * np.array(m.scale, float), sign,
-                   np.array(m.offset, float), float(dev.force_scale), float(m.plane_position),
-                   float(m.plane_stiffness), float(m.plane_damping))
+        return cls((AXIS_INDEX[m.axes[0]], AXIS_INDEX[m.axes[1]]), AXIS_INDEX[m.plane_axis],
+                   sign * np.array(m.scale, float), sign, np.array(m.offset, float), float(dev.force_scale),
+                   float(m.plane_position), float(m.plane_stiffness), float(m.plane_damping))
 
 
 def to_task(mp: MapParams, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

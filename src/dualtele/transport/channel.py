@@ -27,7 +27,7 @@ import numpy as np
 
 from dualtele.blocks import Block, Field
 from dualtele.jit import kernel
-from dualtele.messages.validate import ADM, ADMITTED, CHECK
+from dualtele.messages.validate import ADM, ADMITTED, CHECK, VERDICTS
 from dualtele.network.hist import record_delivered, release_bytes
 from dualtele.network.model import LS, decide
 from dualtele.units import NONE
@@ -63,8 +63,8 @@ CI, LQ = CHANNEL_INTS.at, LINE_SLOT.at
 SLOT_EXTRA = 8                  # bytes kept past a message's size
 N_REJ = 16                      # rejected messages held for the shell to name
 # drop counters per peer: admit's verdicts (index = verdict code), then non-finite, then per value "beyond"
-D_NONFINITE = 8
-D_BEYOND = 9
+D_NONFINITE = max(VERDICTS) + 1     # after admit's verdict codes
+D_BEYOND = D_NONFINITE + 1
 
 
 @kernel
