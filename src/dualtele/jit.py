@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numba
 from numba.core import event as numba_event
+from numba.core import types
 
 PACKAGE = Path(__file__).resolve().parent
 KERNEL_PACKAGES = ("control", "devices", "estimation", "safety", "nodes", "messages", "network", "batch", "transport",
@@ -136,23 +137,44 @@ if not DISABLED:
     atexit.register(compile_finished)          # a command whose runner does not call it
 
 
-def kernel(fn=None, *, parallel: bool = False, nogil: bool = False):
+def kernel(fn=None, *, parallel: bool = False, nogil: bool = False, inline: bool = False):
     """`numba.njit(cache=True)` with the cache in `CACHE_DIR`; plain Python when disabled.
     `@kernel(parallel=True)`: numba's parallel mode, whose `numba.prange` loops run on its
     thread pool (`numba.get_num_threads()` threads); `nogil=True`: the caller's thread lets
-    go of the interpreter lock while the kernel runs.
+    go of the interpreter lock while the kernel runs. `inline=True`: the kernel is typed inside
+    each kernel that calls it (numba's `inline="always"`) instead of being compiled on its own
+    and linked in: for the glue called from one place in the lock-step loop, whose own module
+    would be optimised and turned into machine code once more for nothing (a cold compile's
+    time goes mostly to optimising each kernel's module with everything it calls linked in).
 
     numpy's error model: a division by zero (a singular Jacobian) gives inf/NaN as numpy
     would, for the divergence check to report, instead of raising inside the tick."""
     if fn is None:
-        return lambda f: kernel(f, parallel=parallel, nogil=nogil)
+        return lambda f: kernel(f, parallel=parallel, nogil=nogil, inline=inline)
     if DISABLED:
         return numba.njit(fn)
+    opts = dict(error_model="numpy", parallel=parallel, nogil=nogil, inline="always" if inline else "never")
     if CACHE_DIR is None:
-        return numba.njit(cache=False, error_model="numpy", parallel=parallel, nogil=nogil)(fn)
+        return _one_version(numba.njit(cache=False, **opts)(fn))
     saved = numba.config.CACHE_DIR
     numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
     try:
-        return numba.njit(cache=True, error_model="numpy", parallel=parallel, nogil=nogil)(fn)
+        return _one_version(numba.njit(cache=True, **opts)(fn))
     finally:
         numba.config.CACHE_DIR = saved
+
+
+def _one_version(dispatcher):
+    """Compile a kernel called from another kernel once per argument types, not once per
+    constant: numba types a constant argument (`hist_add(H, A, H_DELAY, ...)`, a node's number)
+    as its literal value first, and compiles the callee, with everything it calls linked in
+    and optimised again, for each value. A cold compile of the lock-step loop built its
+    per-node tick three times (nodes 0, 1, 2) and the histogram update six. So no kernel here
+    may take an argument that must be a compile-time constant (a tuple's index, `literally`)."""
+    template = dispatcher.get_call_template
+
+    def get_call_template(args, kws):
+        return template(tuple(types.unliteral(a) for a in args), {k: types.unliteral(v) for k, v in kws.items()})
+
+    dispatcher.get_call_template = get_call_template
+    return dispatcher

@@ -30,7 +30,7 @@ def laws(scheme: str):
     return SCHEME_LAWS[scheme]
 
 
-@kernel
+@kernel(inline=True)
 def law_tick(law_id, p, s, coef, tm, ix, obs, tr, row, t, g, safe, hold_now):
     """The tick of law `law_id` (LAW) on a node's blocks."""
     if law_id == LAW.paper_master:

@@ -102,13 +102,15 @@ def check_lockstep(cfg: Experiment) -> None:
                           f"processes (`dualtele launch`), or use driver sim, fake or replay here")
 
 
-def build_loops(cfg: Experiment, publish, recorders: dict | None = None, observers=()) -> dict[str, NodeLoop]:
-    """The three nodes' loops on the simulated clock (recorders: node -> Recorder, or None)."""
+def build_loops(cfg: Experiment, publish, recorders: dict | None = None, observers=(),
+                warm: bool = True) -> dict[str, NodeLoop]:
+    """The three nodes' loops on the simulated clock (recorders: node -> Recorder, or None;
+    `warm`: see NodeLoop)."""
     from dualtele.devices.hardware import TickClock
     check_lockstep(cfg)
     devs, nodes = build_nodes(cfg, lambda: TickClock(cfg.timing.Ts))
     return {n: NodeLoop(cfg, nodes[n], devs[n], publish,
-                        recorders[n].append if recorders else None, observers) for n in NODES}
+                        recorders[n].append if recorders else None, observers, warm=warm) for n in NODES}
 
 
 def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
@@ -133,9 +135,14 @@ def run(cfg: Experiment, out_dir: Path | None = None, overwrite: bool = False,
     cap = n_ticks // dec + 2
     cols = {n: Columns.of(n, cfg.scheme) for n in NODES}
     bus = MemoryBus(tamper=tamper)
-    loops = build_loops(cfg, bus.publish, None, observers)     # compiles the kernels on a first run
+    loops = build_loops(cfg, bus.publish, None, observers, warm=False)
     order = [loops[n] for n in NODES]
-    system = System(loops, Ts_ns) if compiled_only(order, tamper) is None else None     # (its loop too)
+    if compiled_only(order, tamper) is None:
+        system = System(loops, Ts_ns)          # compiles the fast path's kernels on a first run
+    else:
+        system = None
+        for lp in order:
+            lp.warm_up()                       # the per-tick shell's kernels
     compile_finished()                     # the kernels are loaded: say how long a cold compile took
     if ready is not None:
         ready()                  # nothing is written before this (e.g. the CLI's Ctrl-C during the compile)

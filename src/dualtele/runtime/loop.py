@@ -44,9 +44,13 @@ class NodeLoop:
     """`core`: a node object of the scheme (nodes/schemes.py); `publish(sender, payload,
     t_ns)`: the bus; `record(row)`: the recorder's append (every `decimate`-th tick);
     `observers`: on_row(node, row, columns) (e.g. the Rerun logger) on recorded rows, and
-    on_timing(node, values) with `step(..., wall_ns=...)`; `measure_only`: see make_inbox."""
+    on_timing(node, values) with `step(..., wall_ns=...)`; `measure_only`: see make_inbox.
+    `warm` False: the kernels are loaded (or compiled) at the first `step`, not here: for the
+    lock-step runner, whose simulated clock does not care and whose compiled fast path, when it
+    runs, never calls this loop's step (a cold first run need not compile both)."""
 
-    def __init__(self, cfg, core, device, publish, record=None, observers=(), measure_only: bool = False):
+    def __init__(self, cfg, core, device, publish, record=None, observers=(), measure_only: bool = False,
+                 warm: bool = True):
         self.node = node = core.name
         self.core, self.device, self.guard = core, device, core.guard
         self.layout = lay = layout(node, cfg.scheme)
@@ -66,7 +70,8 @@ class NodeLoop:
         self.stop_ticks = max(1, int(round(cfg.safety.stop_ramp / cfg.timing.Ts)))
         self._wall_prev: int | None = None
         self._peers = peers(node)
-        self.warm_up()
+        if warm:
+            self.warm_up()
 
     @property
     def k(self) -> int:

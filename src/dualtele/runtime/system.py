@@ -31,7 +31,7 @@ from dualtele.transport.channel import CI_COUNT, CI_REJ, CI_REJ_LOST, offer
 R_NEXT, R_EXIT, R_NODE, R_CODE = range(4)        # run_ticks' outcome
 
 
-@kernel
+@kernel(inline=True)
 def _room(nd):
     """EXIT_SPAN when the node's lines have room for a tick's copies and its event queue for
     a tick's events, else why not."""
@@ -44,7 +44,7 @@ def _room(nd):
     return EXIT_SPAN
 
 
-@kernel
+@kernel(inline=True)
 def _node_tick(t_ns, j, nd, dv, z, rec, nrec, n):
     """One node's tick j of the span: its step, the command, the record; its device's
     advance. Returns whether the recorded row left the limits."""
@@ -69,7 +69,7 @@ def _node_tick(t_ns, j, nd, dv, z, rec, nrec, n):
     return bad
 
 
-@kernel
+@kernel(inline=True)
 def _deliver(pub, ch, q, t_ns):
     offer(ch[0], ch[1], ch[2], ch[14], ch[15], q, pub, t_ns)
 

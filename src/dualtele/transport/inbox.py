@@ -227,8 +227,7 @@ class Inbox:
         """Load the compiled delivery and poll before the clock starts (on copies)."""
         a = self.arrays
         cp = [np.zeros(x.shape, x.dtype) for x in a.kernel_args()]    # blank, untouched pages: nothing to release
-        for buf in (np.frombuffer(bytes(1), np.uint8), np.zeros(1, np.uint8)):     # read-only (bytes), writable
-            C.offer(cp[0], cp[1], cp[2], a.netP, a.netS.copy(), 0, buf, 0)
+        C.offer(cp[0], cp[1], cp[2], a.netP, a.netS.copy(), 0, np.zeros(1, np.uint8), 0)
         C.poll(*cp[:14], self.row.copy(), 0)
         C.links(a.ci, a.adm, self._arr, self._rel)
 
@@ -237,6 +236,8 @@ class Inbox:
         if q is None:
             return
         buf = np.frombuffer(payload, np.uint8)
+        if not buf.flags.writeable:
+            buf = buf.copy()     # one compiled offer, the fast path's (bytes would need a read-only twin)
         a = self.arrays
         with self.lock:
             while C.offer(a.ci, a.lq, a.lb, a.netP, a.netS, q, buf, arrival_ns) < 0:
