@@ -110,3 +110,30 @@ def test_pinocchio_dynamics_compute_what_the_closed_form_does():
                                     "slave": pinocchio(cfg.slave, "arm")})
     assert pinned.slave.arm.dynamics == "pinocchio" and cfg.slave.arm.dynamics == "auto"
     _assert_same_run(_flat(run(cfg).data), _flat(run(pinned).data), 1e-9)
+
+
+def _scaled(x, k):
+    return x * k
+
+
+def test_a_kernel_called_with_constants_is_compiled_once_per_argument_types():
+    """numba would type a constant argument as its value and build the callee (with all it
+    links in) once per value: the lock-step loop's per-node tick was built three times. The
+    kernel decorator types a call from compiled code by the argument types alone."""
+    from numba.core import types
+
+    from dualtele.jit import DISABLED, kernel
+    if DISABLED:
+        pytest.skip("uncompiled run: nothing is typed")
+    inner = kernel(_scaled)
+    for k in (0, 1, 2):
+        _, _, args, _ = inner.get_call_template((types.float64, types.literal(k)), {})
+        assert args == (types.float64, types.int64)
+    assert [tuple(s) for s in inner.signatures] == [(types.float64, types.int64)]
+
+    @kernel
+    def outer(x):
+        return inner(x, 0) + inner(x, 1) + inner(x, 2)
+
+    assert outer(2.0) == 6.0
+    assert len(inner.signatures) == 1
