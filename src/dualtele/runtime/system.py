@@ -38,7 +38,7 @@ SPAN_OUT = Block("span outcome", (              # run_ticks' out (int64)
 RO = SPAN_OUT.at
 
 
-@kernel
+@kernel(inline=True)
 def _room(nd):
     """SPAN_END.span when the node's lines have room for a tick's copies and its event queue for
     a tick's events, else why not."""
@@ -51,7 +51,7 @@ def _room(nd):
     return SPAN_END.span
 
 
-@kernel
+@kernel(inline=True)
 def _node_tick(t_ns, j, nd, dv, z, rec, nrec, n):
     """One node's tick j of the span: its step, the command, the record; its device's
     advance. Returns whether the recorded row left the limits."""
@@ -76,7 +76,7 @@ def _node_tick(t_ns, j, nd, dv, z, rec, nrec, n):
     return bad
 
 
-@kernel
+@kernel(inline=True)
 def _deliver(pub, ch, q, t_ns):
     offer(ch[0], ch[1], ch[2], ch[14], ch[15], q, pub, t_ns)
 
