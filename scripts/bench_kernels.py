@@ -3,9 +3,13 @@
 and as plain Python (the same source, NUMBA_DISABLE_JIT=1, in a subprocess), Pinocchio's own
 evaluation of the arm terms, and the start-up of a run with a cold and a warm kernel cache.
 
-    python scripts/bench_kernels.py [--json FILE]
+    python scripts/bench_kernels.py [--json FILE] [--against REV [--cold-runs N]] [--no-kernels]
 
 The baselines are measured in the same run: the uncompiled source, and one Pinocchio call.
+`--against REV` also times the cold start of the code at git revision REV (its src/ and
+configs/, from `git archive`), alternating with this code's, each with a fresh kernel cache:
+issue 19's cold-compile row ("no worse" than the code it started from, e.g. e25840b, measured
+in the same run), printed at the end as "issue 19 targets".
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -72,32 +77,86 @@ def kernel_costs(n: int) -> dict:
     }
 
 
-def startup(cache: Path, env_extra: dict) -> float:
+def startup(cache: Path, env_extra: dict, root: Path = ROOT) -> float:
+    return startup_split(cache, env_extra, root)[0]
+
+
+def startup_split(cache: Path, env_extra: dict, root: Path = ROOT) -> tuple[float, float | None]:
+    """(the whole `dualtele run configs/smoke.yaml` command's seconds, the seconds its
+    "kernels compiled in" notice gives, None without one) of the code under `root`/src."""
     env = {**os.environ, "DUALTELE_CACHE_DIR": str(cache), **env_extra}
+    if root != ROOT:
+        env["PYTHONPATH"] = str(root / "src")
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "dualtele", "run", str(ROOT / "configs/smoke.yaml"), "--out", out,
-                        "--overwrite", "--no-progress", "--set", "output.figures=false"], env=env, check=True,
-                       capture_output=True)
-        return time.perf_counter() - t0
+        p = subprocess.run([sys.executable, "-m", "dualtele", "run", str(root / "configs/smoke.yaml"), "--out", out,
+                            "--overwrite", "--no-progress", "--set", "output.figures=false"], env=env, check=True,
+                           capture_output=True, text=True, cwd=root)
+        whole = time.perf_counter() - t0
+    m = re.search(r"kernels compiled in ([0-9.]+) s", p.stdout + p.stderr)
+    return whole, float(m.group(1)) if m else None
+
+
+def cold_against(rev: str, runs: int) -> dict:
+    """Cold starts of this code and of revision `rev`, alternating, each with a fresh cache."""
+    out: dict = {"rev": rev, "now": [], "then": []}
+    with tempfile.TemporaryDirectory(prefix="dualtele-cold-") as d:
+        then = Path(d) / "then"
+        then.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src", "configs"], check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(then)], input=archive, check=True)
+        for i in range(runs):
+            out["then"].append(startup_split(Path(d) / f"c-then-{i}", {}, then))
+            out["now"].append(startup_split(Path(d) / f"c-now-{i}", {}))
+    return out
+
+
+def print_cold_targets(c: dict) -> None:
+    """Issue 19's cold-compile row: this code's first run against `rev`'s, the same session."""
+    def fmt(xs):
+        return ", ".join(f"{w:.1f} s" + (f" ({k:.1f} s compiling)" if k is not None else "") for w, k in xs)
+    now, then = min(w for w, _ in c["now"]), min(w for w, _ in c["then"])
+    print("issue 19 targets (load average %.2f %.2f %.2f):" % os.getloadavg())
+    print(f"  cold compile of the first `dualtele run configs/smoke.yaml`: now {fmt(c['now'])}; at {c['rev']} "
+          f"{fmt(c['then'])}")
+    print(f"    best now / best at {c['rev']}: {now / then:.2f}x  target <= 1x (no worse)  "
+          f"{'met' if now <= then else 'NOT met'}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)
     ap.add_argument("--n", type=int, default=20000)
+    ap.add_argument("--no-kernels", action="store_true", help="skip the per-call costs and the cache start-ups")
+    ap.add_argument("--against", metavar="REV", help="also time the cold start of git revision REV (issue 19's row)")
+    ap.add_argument("--cold-runs", type=int, default=2, help="cold starts of each code with --against")
     ap.add_argument("--_plain", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a._plain:                             # the subprocess with NUMBA_DISABLE_JIT=1
         print(json.dumps(kernel_costs(max(200, a.n // 50))))
         return
     print(f"bench_kernels: {os.cpu_count()} cores, load average %.2f %.2f %.2f" % os.getloadavg())
-    compiled = kernel_costs(a.n)
-    p = subprocess.run([sys.executable, __file__, "--_plain", "--n", str(a.n)], capture_output=True, text=True,
+    result: dict = {}
+    if not a.no_kernels:
+        result = kernels_and_startup(a.n)
+    if a.against:
+        result["cold_against"] = c = cold_against(a.against, a.cold_runs)
+        print_cold_targets(c)
+    else:
+        print("issue 19 targets: the cold compile is compared with an earlier revision's in the same run by "
+              "--against REV (e.g. --against e25840b, the code issue 19 started from)")
+    if a.json:
+        a.json.write_text(json.dumps(result, indent=1))
+
+
+def kernels_and_startup(n: int) -> dict:
+    compiled = kernel_costs(n)
+    p = subprocess.run([sys.executable, __file__, "--_plain", "--n", str(n)], capture_output=True, text=True,
                        env={**os.environ, "NUMBA_DISABLE_JIT": "1"}, check=True)
     plain = json.loads(p.stdout.strip().splitlines()[-1])
     base = compiled["Pinocchio ArmModel.terms (baseline)"]
-    print(f"  per call [us] (and in Pinocchio evaluations)         compiled      plain Python   speed-up")
+    print("  per call [us] (and in Pinocchio evaluations)         compiled      plain Python   speed-up")
     for k, v in compiled.items():
         print(f"    {k:44s} {v:7.2f} ({v / base:4.2f}x)  {plain[k]:9.2f}     {plain[k] / v:6.1f}x")
     with tempfile.TemporaryDirectory() as d:
@@ -106,9 +165,7 @@ def main() -> None:
         nojit = startup(Path(d) / "c", {"NUMBA_DISABLE_JIT": "1"})
     print(f"  `dualtele run configs/smoke.yaml` (4 s at 100 Hz, no figures), whole command: cold kernel cache "
           f"{cold:.1f} s, warm {warm:.1f} s (compiling costs {cold - warm:.1f} s once), uncompiled {nojit:.1f} s")
-    if a.json:
-        a.json.write_text(json.dumps({"compiled_us": compiled, "plain_us": plain,
-                                      "startup_s": {"cold": cold, "warm": warm, "uncompiled": nojit}}, indent=1))
+    return {"compiled_us": compiled, "plain_us": plain, "startup_s": {"cold": cold, "warm": warm, "uncompiled": nojit}}
 
 
 if __name__ == "__main__":

@@ -361,26 +361,42 @@ def agreements(a, tmp: Path) -> list[dict]:
     return ags
 
 
+AGREEMENT_RUNS = 5                  # issue 19: the twin agreement stays <= 1 % in 5 of 5 runs
+
+
 def print_targets(a, worst: dict, q: dict, ags: list[dict]) -> None:
-    """The issue's table: each figure against its target (ratios to baselines of this run)."""
+    """Issue 19's rows this script owns, then the earlier targets: each figure of this run
+    against its target (ratios to baselines measured in the same run)."""
     w50, w99, ticks = worst["work_p50_us"], worst["work_p99_us"], worst["ticks"]
     rows = [("a node's work per tick, p50 / p99 (worst node)", f"{w50:.0f} / {w99:.0f} us", "<= 20 / 100 us",
              w50 <= 20 and w99 <= 100),
             ("shim one-way error p99 / mesh p99", f"{q['mesh_p99']:.2f}x", "<= 1.5x", q["mesh_p99"] <= 1.5),
-            ("one-way overhead p50 / mesh p50", f"{q['mesh_p50']:.2f}x", "<= 1.2x", q["mesh_p50"] <= 1.2),
-            ("p99 period error / bare loop's p99", f"{q['bare_p99']:.2f}x", "<= 1.5x", q["bare_p99"] <= 1.5),
-            ("deadline misses (three nodes)", f"{100 * worst['deadline_misses'] / ticks:.2f}%", "<= 1%",
-             worst["deadline_misses"] / ticks <= 0.01),
-            ("one-way overhead p50 / raw Zenoh p50 (two processes)", f"{q['raw_p50']:.2f}x", "-", None)]
+            ("one-way overhead p50 / mesh p50", f"{q['mesh_p50']:.2f}x", "<= 1.2x", q["mesh_p50"] <= 1.2)]
     if ags:
         worst_ag = max(max(g["nrmse_x"], g["nrmse_F_e"]) for g in ags)
         ok = sum(max(g["nrmse_x"], g["nrmse_F_e"]) <= 0.01 for g in ags)
-        rows.append(("exp1 1 kHz vs lock-step, worst NRMSE", f"{100 * worst_ag:.2f}% ({ok} of {len(ags)} runs <= 1%)",
-                     "<= 1% in every run", ok == len(ags)))
-    print(f"\ntargets ({'SCHED_FIFO' if a.rt_priority else 'normal priority'}):")
-    for what, got, target, met in rows:
-        verdict = "" if met is None else ("met" if met else "NOT met")
-        print(f"  {what:52s} {got:>26s}  target {target:18s} {verdict}")
+        short = "" if len(ags) >= AGREEMENT_RUNS else f", fewer than {AGREEMENT_RUNS} runs"
+        rows.append((f"1 kHz twin agreement ({'SCHED_FIFO' if a.rt_priority else 'normal priority'}), worst NRMSE",
+                     f"{100 * worst_ag:.2f}% ({ok} of {len(ags)} <= 1%{short})", f"<= 1% in {AGREEMENT_RUNS} of "
+                     f"{AGREEMENT_RUNS}", ok == len(ags) and len(ags) >= AGREEMENT_RUNS))
+    else:
+        rows.append(("1 kHz twin agreement", "not measured", f"<= 1% in {AGREEMENT_RUNS} of {AGREEMENT_RUNS}", None))
+    other = [("p99 period error / bare loop's p99", f"{q['bare_p99']:.2f}x", "<= 1.5x", q["bare_p99"] <= 1.5),
+             ("deadline misses (three nodes)", f"{100 * worst['deadline_misses'] / ticks:.2f}%", "<= 1%",
+              worst["deadline_misses"] / ticks <= 0.01),
+             ("one-way overhead p50 / raw Zenoh p50 (two processes)", f"{q['raw_p50']:.2f}x", "-", None)]
+    prio = "SCHED_FIFO" if a.rt_priority else "normal priority"
+    for title, block in ((f"issue 19 targets ({prio}, load average %.2f %.2f %.2f)" % os.getloadavg(), rows),
+                         (f"earlier targets ({prio})", other)):
+        print(f"\n{title}:")
+        for what, got, target, met in block:
+            verdict = "" if met is None else ("met" if met else "NOT met")
+            print(f"  {what:52s} {got:>26s}  target {target:18s} {verdict}")
+    if not ags:
+        print(f"  (the twin agreement: --agreement --agreement-runs {AGREEMENT_RUNS}; the lock-step rows: "
+              "bench_sim.py; the sweeps: bench_sweep.py; the cold compile: bench_kernels.py)")
+    else:
+        print("  (the lock-step rows: bench_sim.py; the sweeps: bench_sweep.py; the cold compile: bench_kernels.py)")
 
 
 def main() -> None:

@@ -35,6 +35,25 @@ from dualtele.topology import NODES  # noqa: E402
 from dualtele.transport.memory import MemoryBus  # noqa: E402
 
 TARGETS = {"exp1": 1000.0, "exp1_1khz": 100.0}    # real-time factor (issue 19: >= 1000x at 100 Hz, >= 100x at 1 kHz)
+PINOCCHIO_TARGET = 1.25                            # issue 19: a 1 kHz tick in Pinocchio evaluations, at most
+
+
+def print_targets(out: dict) -> None:
+    """Issue 19's rows this script owns: each figure of this run against its target. The other
+    rows are printed by bench_sweep.py (sweeps), bench_realtime.py (processes, twin agreement)
+    and bench_kernels.py (the cold compile)."""
+    r1, r100 = out["rtf"]["exp1_1khz"], out["rtf"]["exp1"]
+    base = out["split_1khz"]["baseline: one ArmModel.terms (Pinocchio)"]
+    evals = r1["us_per_tick"] / base
+    rows = [("lock-step exp1 1 kHz, x real time", f"{r1['real_time_factor']:.1f}x", f">= {TARGETS['exp1_1khz']:g}x",
+             r1["real_time_factor"] >= TARGETS["exp1_1khz"]),
+            ("lock-step exp1 1 kHz, a tick in Pinocchio evaluations", f"{evals:.2f} ({r1['us_per_tick']:.1f} / "
+             f"{base:.1f} us)", f"<= {PINOCCHIO_TARGET:g}", evals <= PINOCCHIO_TARGET),
+            ("lock-step exp1 100 Hz (10 substeps), x real time", f"{r100['real_time_factor']:.1f}x",
+             f">= {TARGETS['exp1']:g}x", r100["real_time_factor"] >= TARGETS["exp1"])]
+    print("issue 19 targets (this run, load average %.2f %.2f %.2f):" % os.getloadavg())
+    for what, got, target, met in rows:
+        print(f"  {what:54s} {got:>24s}  target {target:8s} {'met' if met else 'NOT met'}")
 
 
 def per_call_us(fn, n: int) -> float:
@@ -187,6 +206,7 @@ def main() -> None:
             bench_rerun._print_lockstep(b)
         except Exception as e:       # the Rerun part is optional here; say why it is missing
             print(f"  rerun cost: not measured ({type(e).__name__}: {e})")
+    print_targets(out)
     if a.json:
         a.json.write_text(json.dumps(out, indent=1, default=float))
 
