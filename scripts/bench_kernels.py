@@ -63,9 +63,9 @@ def kernel_costs(n: int) -> dict:
     mo, mt, so, st = m.device.observe(), m.device.truth(), s.device.observe(), s.device.truth()
     q, qd = mo[0:2].copy(), mo[2:4].copy()
     tm = np.zeros(rr.N_TERMS)
-    payload = m.encode(1, 0, m.row[m.sent])
+    payload = m.arrays.pub.tobytes()            # the master's last publication (header + values)
     view = np.frombuffer(payload, dtype="<f8", offset=24)
-    lim = s.inbox.limits["m1"]
+    lim = s.inbox.channels["m1"].limits
     return {
         "Pinocchio ArmModel.terms (baseline)": per_call_us(lambda: mc.arm.terms(q, qd), n),
         "rr_terms (closed form)": per_call_us(lambda: rr.rr_terms(mc.coef, q, qd, tm), n),
