@@ -103,6 +103,20 @@ def test_outage_loses_exactly_its_window_and_duplicates_have_their_own_delay():
     assert len(twice) == sh.duplicated and all(a != b for a, b in twice)
 
 
+def test_a_duplicate_draws_its_jitter_from_its_own_streams():
+    """Copy 1 of a message takes its jitter from the dup_jitter stream, not from the loss or
+    Gilbert-Elliott streams of the same message (which would tie its delay to whether, and in
+    which state, the original was lost)."""
+    from dualtele.network.model import delay_ns
+    from dualtele.network.rng import ST, uniform
+    m = model(["network.all.duplicate=0.2", "network.all.delay.jitter=0.005", "network.all.delay.distribution=uniform"])
+    base, j = 0.4, 0.005
+    for seq in range(1, 200):
+        for copy, stream in ((0, ST.jitter), (1, ST.dup_jitter)):
+            u = uniform(m.key, np.uint64(seq), stream)
+            assert delay_ns(m.P, m.key, np.int64(seq), 0.0, copy) == round((base + j * (2.0 * u - 1.0)) * 1e9)
+
+
 def test_same_seed_same_impairments_other_seed_or_direction_others():
     over = ["network.all.delay.jitter=0.01", "network.all.loss.p=0.2"]
     a = feed(model(over), 2000)[1]

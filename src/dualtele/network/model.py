@@ -120,7 +120,7 @@ def delay_ns(P, key, seq, t, copy):
     if dist == 0 and int(P[LP.profile]) == PROF_NONE:
         return np.int64(P[LP.base_ns])     # constant: exactly the nanoseconds of `delays`
     d = profile_s(P, t)
-    s = 3 * copy                          # the duplicate draws from streams of its own
+    s = (ST.dup_jitter - ST.jitter) * copy     # the duplicate draws from streams of its own (dup_jitter, ...)
     if dist == 1:
         d += P[LP.jitter] * (2.0 * uniform(key, seq, ST.jitter + s) - 1.0)
     elif dist == 2:
