@@ -32,6 +32,7 @@ from multiprocessing import get_context
 from typing import Protocol
 
 from dualtele.analysis.grid import SweepError
+from dualtele.analysis.spawn import one_thread_children
 from dualtele.analysis.points import PointJob, PointTask, analytic_point, evaluate
 
 Outcome = tuple[PointTask, "dict | BaseException"]
@@ -48,9 +49,6 @@ class Backend(Protocol):
         """Release everything started; cancel=True drops points not yet finished."""
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 class ProcessPool:
@@ -64,9 +62,9 @@ class ProcessPool:
         if not tasks:
             return
         self.workers = min(self.workers, len(tasks))
-        self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
-                                       initializer=_init_worker)
-        pending = {self._ex.submit(evaluate, t): t for t in tasks}
+        with one_thread_children():             # (every worker is spawned by these submits)
+            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"))
+            pending = {self._ex.submit(evaluate, t): t for t in tasks}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fu in done:
@@ -263,10 +261,10 @@ class Batched:
             yield job.task, e
 
     def _submit(self, fn, task: PointTask):
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self._pool_workers, mp_context=get_context("spawn"),
-                                             initializer=_init_worker)
-        return self._pool.submit(fn, task)
+        with one_thread_children():             # (a submit may spawn a worker)
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(max_workers=self._pool_workers, mp_context=get_context("spawn"))
+            return self._pool.submit(fn, task)
 
     def _singles_done(self, block: bool) -> Iterator[Outcome]:
         while self._singles:

@@ -24,6 +24,7 @@ import numpy as np
 
 from dualtele.analysis.energy import channel_balance, dissipated, work
 from dualtele.analysis.freeresponse import FreeResponse
+from dualtele.analysis.spawn import one_thread_children
 from dualtele.config import base_dir_of, build_config, to_plain
 from dualtele.io.metrics import OBJECTIVES
 from dualtele.io.rundir import OutputError, check_writable, write_json_atomic
@@ -116,11 +117,6 @@ def run_scheme(task: SchemeTask) -> dict:
     return entry
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-
 def compare(cfg, source: str, schemes: tuple[str, ...], out: Path, workers: int | None = None,
             overwrite: bool = False, progress: bool = True, free_response: bool = True) -> dict:
     """Run `schemes` on `cfg` in parallel and write the comparison into `out`: the summary."""
@@ -143,9 +139,10 @@ def compare(cfg, source: str, schemes: tuple[str, ...], out: Path, workers: int 
         bar = tqdm(total=len(tasks), unit="scheme", desc=f"compare {cfg.name}", mininterval=0.2)
     t0 = time.perf_counter()
     entries: dict[str, dict] = {}
-    ex = ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn"), initializer=_init_worker)
+    ex = ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn"))
     try:
-        pending = {ex.submit(run_scheme, t): t for t in tasks}
+        with one_thread_children():              # (every worker is spawned by these submits)
+            pending = {ex.submit(run_scheme, t): t for t in tasks}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fu in done:
