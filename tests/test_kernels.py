@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CONFIGS
+from conftest import CONFIGS, require
 from dualtele.config import load_config
 from dualtele.runtime.lockstep import run
 
@@ -123,8 +123,7 @@ def test_a_kernel_called_with_constants_is_compiled_once_per_argument_types():
     from numba.core import types
 
     from dualtele.jit import DISABLED, kernel
-    if DISABLED:
-        pytest.skip("uncompiled run: nothing is typed")
+    require(not DISABLED, "compiled kernels (this run has NUMBA_DISABLE_JIT=1: nothing is typed)", None)
     inner = kernel(_scaled)
     for k in (0, 1, 2):
         _, _, args, _ = inner.get_call_template((types.float64, types.literal(k)), {})
