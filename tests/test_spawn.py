@@ -35,3 +35,17 @@ def test_a_value_the_user_set_is_kept(monkeypatch):
     with one_thread_children():
         assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
     assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
+
+
+def test_the_command_runs_openblas_on_one_thread_unless_the_user_chose(tmp_path):
+    import subprocess
+    import sys
+    code = ("import os\nfrom dualtele.entry import one_blas_thread\none_blas_thread()\n"
+            "import numpy as np\nnp.dot(np.ones((256, 256)), np.ones((256, 256)))\n"
+            "print(os.environ['OPENBLAS_NUM_THREADS'], len(os.listdir('/proc/self/task')))")
+    env = {k: v for k, v in os.environ.items() if k not in ONE_THREAD}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.stdout.split() == ["1", "1"], out.stderr
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.stdout.split()[0] == "2", out.stderr
