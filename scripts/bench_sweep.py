@@ -42,6 +42,10 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
+from dualtele.entry import one_blas_thread
+
+one_blas_thread()        # as the `dualtele` command does, before numpy loads (the pool's workers inherit it)
+
 ROOT = Path(__file__).resolve().parents[1]
 EXP1 = ROOT / "configs" / "paper" / "exp1.yaml"
 WIFI = ROOT / "configs" / "network" / "wifi.yaml"
