@@ -13,7 +13,9 @@ device's reading before (and the Python-only part of a tick: Pinocchio, filterpy
 command to the device, the bus, the recorder, the observers, the device's advance.
 `NodeArrays` gathers a node's arrays from its objects, in the tuples `node_step` takes, and
 in an address table (runtime/table.py) for `node_step_at`, the same step called from Python
-with six arguments instead of some thirty arrays, each of which costs an unboxing per call.
+with six arguments instead of some thirty arrays, each of which costs an unboxing per call;
+`node_views` rebuilds the arrays from that table inside compiled code (the shell's step and
+the lock-step loop's spans), as views that own no memory and so cost no reference counts.
 """
 
 from __future__ import annotations
@@ -101,17 +103,27 @@ NODE_TABLE = (("ni", i8, 1), ("row", f8, 1),
               ("arr", i8, 1), ("rel", i8, 1))
 
 
-@kernel
-def node_step_at(t_ns, obs, tr, lq, lb, tab):
-    """`node_step` over NODE_TABLE's address table `tab`, the delay line `lq`, `lb` and the
-    device's readings."""
+@kernel(inline=True)
+def node_views(tab, lq, lb):
+    """A node's arrays for `node_step`, but the device's readings: (ni, row, law, channels,
+    guard, pub, check, links), rebuilt from NODE_TABLE's address table `tab` and the delay
+    line `lq`, `lb`. The views own no memory, so passing and unpacking them costs no atomic
+    reference count (a tuple of the arrays themselves costs two per array at every unpacking)."""
     law = (view1(tab, 2, f8), view1(tab, 3, f8), view1(tab, 4, f8), view1(tab, 5, f8), view1(tab, 6, i8))
     ch = (view2(tab, 7, i8), lq, lb, view2(tab, 8, i8), view3(tab, 9, i8), view3(tab, 10, i8), view2(tab, 11, i8),
           view2(tab, 12, u1), view2(tab, 13, f8), view1(tab, 14, i8), view2(tab, 15, i8), view2(tab, 16, i8),
           view3(tab, 17, u1), view3(tab, 18, i8), view2(tab, 19, f8), view2(tab, 20, i8))
     grd = (view1(tab, 21, i8), view1(tab, 22, f8), view2(tab, 23, i8))
-    return node_step(t_ns, view1(tab, 0, i8), view1(tab, 1, f8), law, (obs, tr), ch, grd, view1(tab, 24, u1),
-                     (view1(tab, 25, i8), view1(tab, 26, f8)), (view1(tab, 27, i8), view1(tab, 28, i8)))
+    return (view1(tab, 0, i8), view1(tab, 1, f8), law, ch, grd, view1(tab, 24, u1),
+            (view1(tab, 25, i8), view1(tab, 26, f8)), (view1(tab, 27, i8), view1(tab, 28, i8)))
+
+
+@kernel
+def node_step_at(t_ns, obs, tr, lq, lb, tab):
+    """`node_step` over NODE_TABLE's address table `tab`, the delay line `lq`, `lb` and the
+    device's readings."""
+    ni, row, law, ch, grd, pub, chk, lk = node_views(tab, lq, lb)
+    return node_step(t_ns, ni, row, law, (obs, tr), ch, grd, pub, chk, lk)
 
 
 class NodeArrays:

@@ -25,7 +25,7 @@ from dualtele.blocks import Block, Field
 from dualtele.devices.plant import plant_advance
 from dualtele.jit import kernel
 from dualtele.runtime.policy import SPAN_END, stop_check  # noqa: F401
-from dualtele.runtime.step import NI, NOT_RECORDED, POLL_AGAIN, node_step
+from dualtele.runtime.step import node_views, NI, NOT_RECORDED, POLL_AGAIN, node_step
 from dualtele.safety.state import GI, N_EV
 from dualtele.transport.channel import CI, offer
 
@@ -83,13 +83,15 @@ def _deliver(pub, ch, q, t_ns):
 
 @kernel(nogil=True)
 def run_ticks(k0, k1, ts_ns, nodes, devs, route, rec, nrec, noise, out):
-    """Ticks k0 .. k1 - 1 (see the module's docstring). nodes[n]: (ni, row, law, channels,
-    guard, pub, check, links); devs[n]: (coef, dp, lp, st, tm, cmd, obs, tr, rest, exo, intent
+    """Ticks k0 .. k1 - 1 (see the module's docstring). nodes[n]: (address table, delay line
+    lq, lb) of node n (runtime/step.py `node_views`); devs[n]: (coef, dp, lp, st, tm, cmd, obs, tr, rest, exo, intent
     row of tick k0); noise[n]: the span's sensor-noise rows (one row: noise-free);
     route[n, m]: receiver m's peer index of sender n (-1: itself); rec[n]: the span's
     recorded rows, nrec[n] how many. out: SPAN_OUT (the next tick, why the span ended, ...)."""
     out[RO.exit], out[RO.node], out[RO.code] = SPAN_END.span, -1, 0
-    n0, n1, n2 = nodes                            # unpacked once: no tuple indexed by a variable per tick
+    n0 = node_views(nodes[0][0], nodes[0][1], nodes[0][2])     # once a span: no tuple indexed by a variable
+    n1 = node_views(nodes[1][0], nodes[1][1], nodes[1][2])     # per tick, and views own no memory: no
+    n2 = node_views(nodes[2][0], nodes[2][1], nodes[2][2])     # reference counts per array and tick
     d0, d1, d2 = devs
     r0, r1, r2 = rec
     z0, z1, z2 = noise
@@ -170,8 +172,9 @@ class System:
         run_ticks(0, 0, self.ts_ns, self._nodes(), devs, self.route, self.rec, self.nrec, noise, self.out)
 
     def _nodes(self) -> tuple:
-        return tuple((a.ni, a.row, a.law, a.channels(), a.grd, a.pub, a.chk, a.lk)
-                     for a in (lp.arrays for lp in self.loops))
+        """Each node's address table (its arrays, fixed for the run) and delay line (which
+        may have grown since the last span)."""
+        return tuple((a.table.tab, a.inbox.arrays.lq, a.inbox.arrays.lb) for a in (lp.arrays for lp in self.loops))
 
     def _devices(self, k0: int, k1: int):
         """The devices' arrays, their noise rows and the intent row of tick k0; k1 cut to what
