@@ -143,8 +143,8 @@ def kernel(fn=None, *, parallel: bool = False, nogil: bool = False, inline: bool
     thread pool (`numba.get_num_threads()` threads); `nogil=True`: the caller's thread lets
     go of the interpreter lock while the kernel runs. `inline=True`: the kernel is typed inside
     each kernel that calls it (numba's `inline="always"`) instead of being compiled on its own
-    and linked in: for the glue called from one place in the lock-step loop, whose own module
-    would be optimised and turned into machine code once more for nothing (a cold compile's
+    and linked in: for glue that only one kernel calls (the lock-step loop's), whose own
+    module would be optimised and turned into machine code once more for nothing (a cold compile's
     time goes mostly to optimising each kernel's module with everything it calls linked in).
 
     numpy's error model: a division by zero (a singular Jacobian) gives inf/NaN as numpy
