@@ -79,11 +79,24 @@ def test_the_kernel_cache_lives_outside_the_package_and_is_reused(tmp_path):
     _assert_same_run(first, second, 0.0)
 
 
+# one kernel and what it calls, not a whole run: without a cache every kernel takes the same
+# path (numba.njit(cache=False)), and a run would compile all of them for a minute of CI
+HIST = """
+from dualtele.network import hist
+H, A, G = hist.new_arrays()
+hist.hist_add(H, A, 2, 5_000_000)
+print(int(H[2].sum()), int(A[2, hist.HS.n]), int(A[2, hist.HS.sum]))
+"""
+
+
 @pytest.mark.timeout(300)
 def test_nowhere_to_cache_still_runs_and_says_so(tmp_path):
-    _, err = _run_subprocess(tmp_path, {"DUALTELE_CACHE_DIR": "/dev/null/cache"}, "nocache")
-    assert "compile at every start" in err
-    _assert_compile_notice(err, cached=False)
+    p = subprocess.run([sys.executable, "-c", HIST], env={**os.environ, "DUALTELE_CACHE_DIR": "/dev/null/cache"},
+                       capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["1", "1", "5000000"]       # the compiled kernel ran
+    assert "compile at every start" in p.stderr
+    _assert_compile_notice(p.stderr, cached=False)
 
 
 def _assert_compile_notice(err: str, cached: bool) -> None:
