@@ -5,6 +5,7 @@ configured one), and netem mode (network namespaces, tc netem), bounded in time 
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 
@@ -55,9 +56,13 @@ def test_jitter_and_loss_agree_with_lockstep(tmp_path):
         assert abs(net["lost"] - ref["lost"]) <= 2, (ch, net["lost"], ref["lost"])
         # released delay = configured + the latency on top (transport and the sender's tick work,
         # ~0.6 ms here): the raw D (0.08-0.11 measured) depends on that latency against the jitter's
-        # width; moved by the median latency, the shapes agree: D of two samples of one
-        # distribution (n ~ 800 each) stays below 0.08 at 99 %
-        assert net["ks_latency_corrected"]["D"] < 0.08, (ch, net["ks_latency_corrected"])
+        # width; moved by the median latency, the shapes agree. The bound is the two-sample KS
+        # critical value at alpha = 0.001, 1.95 sqrt((n + m) / (n m)) (0.098 for n = m = 800): on a
+        # loaded host, stalls spread the latency itself (D 0.086 seen beside two busy loops, where
+        # the 99 % value, 0.082, failed), while twice the jitter would be far beyond it (between
+        # two normal distributions of widths 1 and 2, D = 0.16)
+        kc = net["ks_latency_corrected"]
+        assert kc["D"] < 1.95 * math.sqrt((kc["n"] + kc["m"]) / (kc["n"] * kc["m"])), (ch, kc)
         assert 0 <= net["released"]["p50"] - net["configured"]["p50"] < 0.003
 
 
