@@ -1,4 +1,4 @@
-"""Declared blocks (dualtele/blocks.py) and the laws built on them (nodes/laws.py).
+"""Declared blocks (dualtele/blocks.py) and the laws built on them (the schemes' laws).
 
 1. A block's offsets are contiguous and follow its declaration; an extension keeps them;
    packing by name refuses unknown, missing and wrongly sized fields.
@@ -23,7 +23,8 @@ import pytest
 
 from dualtele.blocks import Block, Entry, Field, IndexTable, codes
 from dualtele.jit import kernel
-from dualtele.topology import NODES, SCHEMES
+from dualtele.schemes import registry
+from dualtele.topology import NODES
 
 
 def test_offsets_follow_the_declaration_and_extensions_keep_them():
@@ -102,26 +103,26 @@ def built():
     from dualtele.runtime.lockstep import build_nodes
     root = Path(__file__).resolve().parents[1]
     out = {}
-    for sc in SCHEMES:
+    for sc in registry.builtin_names():
         cfg = load_config(root / "configs/paper/exp1.yaml", [f"scheme={sc}", "timing.duration=1"])
         out[sc] = build_nodes(cfg)[1]
     return out
 
 
 def test_every_node_packs_its_laws_declared_blocks(built):
-    from dualtele.nodes.laws import LAW_ID, LAWS, laws
     seen = set()
     for sc, nodes in built.items():
         for n in NODES:
             node = nodes[n]
-            law = laws(sc)[0 if n != "slave" else 1]
-            assert node.law is law and LAWS[node.law_id] is law
+            law = registry.get(sc).law("slave" if n == "slave" else "master")
+            assert node.law is law
             assert node.P.shape == (law.params.size,) and node.S.shape == (law.state.size,)
             assert node.ix.shape == (law.index.size,) and node.ix.max() < len(node.layout)
             assert node.cmd == node.layout["F_cmd" if n != "slave" else "tau"]
             assert node.python_steps == ()              # closed-form terms, steady observer: all compiled
-            seen.add(node.law_id)
-    assert seen == set(LAW_ID.values())
+            seen.add(node.law.name)
+    assert seen == {registry.get(sc).law(r).name for sc in built for r in ("master", "slave")}
+    assert len(seen) == 2 * len(built)                  # no law serves two schemes
 
 
 def _rng_row(node, seed):
@@ -133,9 +134,12 @@ def _rng_row(node, seed):
 
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("safe", [False, True])
-def test_law_tick_runs_the_law_of_its_id(built, safe):
-    from dualtele.nodes.laws import law_tick
+def test_law_tick_runs_the_law_of_the_nodes_role(built, safe):
+    """The node step's law dispatch, bound to a scheme's laws, runs the role's law exactly as
+    calling that law's kernel does."""
+    from dualtele.runtime.step import MASTER_ROLE, SLAVE_ROLE, for_scheme, law_tick
     for sc, nodes in built.items():
+        tick = for_scheme(law_tick, sc)
         for i, n in enumerate(NODES):
             node = nodes[n]
             row, obs, tr = _rng_row(node, 10 * i + len(sc))
@@ -144,7 +148,7 @@ def test_law_tick_runs_the_law_of_its_id(built, safe):
             b_row, b_S, b_T = row.copy(), node.S.copy(), node.T.copy()
             extra = (True,) if n == "slave" else ()
             node.kernel(node.P, a_S, node.coef, a_T, node.ix, obs, tr, a_row, 0.5, g, safe, *extra)
-            law_tick(node.law_id, node.P, b_S, node.coef, b_T, node.ix, obs, tr, b_row, 0.5, g, safe, True)
+            tick(SLAVE_ROLE if n == "slave" else MASTER_ROLE, node.P, b_S, node.coef, b_T, node.ix, obs, tr, b_row, 0.5, g, safe, True)
             assert np.array_equal(a_row, b_row) and np.array_equal(a_S, b_S), (sc, n)
             assert not np.array_equal(a_row, row), (sc, n)       # the tick wrote something
 
@@ -153,7 +157,8 @@ def test_law_tick_runs_the_law_of_its_id(built, safe):
 SRC = Path(__file__).resolve().parents[1] / "src" / "dualtele"
 # names a module defines in each of several modules on purpose, each with its own value
 SHARED = {
-    "MASTER", "SLAVE",      # each law module's pair of laws (nodes/*.py), read through the module by nodes/laws.py
+    "MASTER", "SLAVE",      # each law module's pair of laws (nodes/*.py), named by its scheme's declaration
+    "SCHEME",               # each scheme module's declaration (dualtele/schemes/*.py), found by the registry
 }
 _OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.FloorDiv: operator.floordiv,
         ast.Pow: operator.pow, ast.LShift: operator.lshift, ast.RShift: operator.rshift, ast.BitOr: operator.or_,

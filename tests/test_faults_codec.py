@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dualtele.config import Experiment, Safety
-from dualtele.messages.codec import HEADER, SIZES, VERSION, DecodeError, decode, encode
+from dualtele.messages.codec import HEADER, VERSION, DecodeError, decode, encode, message_size
 from dualtele.messages.validate import LIMIT_REASONS, limit_vectors, make_validator
 from dualtele.topology import layout, payload_size, sent_signals
 from dualtele.transport.inbox import Inbox
@@ -93,7 +93,7 @@ def test_decoder_never_crashes_and_round_trips(buf):
         return
     assert_valid(m.sender, m.values)
     assert enc(m) == buf               # nothing accepted that the codec would not itself write
-    assert len(buf) == SIZES[m.sender]
+    assert len(buf) == message_size(m.sender)
 
 
 @settings(max_examples=200, deadline=None)

@@ -15,7 +15,10 @@ from dualtele.control.tdpa import admittance_pc, book, impedance_pc
 from dualtele.control.wave import far_end, junction_axis, master_end, power
 from dualtele.devices.interfaces import OBS_XD
 from dualtele.runtime.lockstep import build_nodes, run
-from dualtele.topology import NODES, SCHEMES, layout, payload_size
+from dualtele.schemes import registry
+from dualtele.topology import NODES, layout, payload_size
+
+BASELINES = tuple(s for s in registry.builtin_names() if s != "paper")
 
 QUIET = ["m1.noise.position=0", "m1.noise.velocity=0", "m2.noise.position=0", "m2.noise.velocity=0",
          "m1.force_source=sensor", "m2.force_source=sensor", "alpha=0.7", "output.figures=false"]
@@ -38,13 +41,15 @@ def test_paper_layout_and_kinds_unchanged():
     from dualtele.messages.codec import DecodeError, decode, encode, kind_of
     assert [kind_of(n) for n in NODES] == [1, 1, 2]
     assert [payload_size(n) for n in NODES] == [10, 10, 6]
-    assert {kind_of("m1", s) for s in SCHEMES} == {1, 3, 5, 7}
+    kinds = {s: (kind_of("m1", s), kind_of("slave", s)) for s in registry.builtin_names()}
+    assert len({k for ks in kinds.values() for k in ks}) == 2 * len(kinds)     # no two schemes share a kind
+    assert all(1 <= k <= 255 for ks in kinds.values() for k in ks) and kinds["paper"] == (1, 2)
     msg = encode("m1", 1, 0, np.zeros(payload_size("m1", "wave")), scheme="wave")
     assert decode(msg, expect="m1", scheme="wave").field("wave_s").shape == (2,)
     with pytest.raises(DecodeError) as e:
         decode(msg, expect="m1")                      # a paper node reading a wave master
     assert e.value.reason == "kind" and "wave" in str(e.value)
-    for s in SCHEMES[1:]:      # every scheme records the paper's objectives under the same names
+    for s in BASELINES:      # every scheme records the paper's objectives under the same names
         for n in NODES:
             assert {"x", "x_des", "r", "F_h_hat"} <= set(layout(n, s).index) if n != "slave" else \
                 {"x", "x_sd", "F_ed", "e", "F_e_hat"} <= set(layout(n, s).index)
@@ -315,7 +320,7 @@ def test_wave_scheme_in_three_processes(tmp_path):
 
 def test_baselines_take_no_delay(paper):
     """No baseline node's parameters depend on the delays (the channel sees them, no law does)."""
-    for scheme in SCHEMES[1:]:
+    for scheme in BASELINES:
         _, a = build_nodes(paper("exp1", f"scheme={scheme}", "delays.d1=0", "delays.d2=0", "delays.d3=0"))
         _, b = build_nodes(paper("exp1", f"scheme={scheme}", "delays.d1=0.4", "delays.d2=0.9", "delays.d3=0.2"))
         for n in NODES:
@@ -326,5 +331,5 @@ def test_docs_schemes_lists_the_baselines_columns():
     from conftest import ROOT
     from dualtele.topology import outputs_markdown
     doc = (ROOT / "docs" / "schemes.md").read_text()
-    for scheme in SCHEMES[1:]:
+    for scheme in BASELINES:
         assert outputs_markdown(scheme).strip() in doc, f"regenerate docs/schemes.md's {scheme} columns"

@@ -6,7 +6,8 @@ import pytest
 from dualtele.io.figures import COLOURS
 from dualtele.io.metrics import OBJECTIVES
 from dualtele.io.timeseries import Columns
-from dualtele.topology import SCHEMES, symbol, tex
+from dualtele.schemes.registry import builtin_names
+from dualtele.topology import symbol, tex
 from dualtele.viz.series import node_series
 
 
@@ -24,7 +25,7 @@ def test_objectives_named_by_the_actual_signals_symbol():
     assert OBJECTIVES["x_m2"] == ("m2", "x", "x_des") and OBJECTIVES["F_h1"] == ("m1", "F_h", "r")
 
 
-@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("scheme", builtin_names())
 def test_every_plotted_series_has_a_colour(scheme):
     for node in ("m1", "m2", "slave"):
         labels = {s.label for s in node_series(node, Columns.of(node, scheme)) if s.column >= 0}

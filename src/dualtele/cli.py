@@ -21,6 +21,7 @@ from dualtele.config import DIRECTIONS, ConfigError, Experiment, load_config, sc
 from dualtele.early import exit_before_start, release_signals
 from dualtele.io.rundir import OutputError
 from dualtele.runtime.exits import EXIT_PEER_LOST, EXIT_WRITE_FAILED
+from dualtele.schemes import registry
 from dualtele.topology import outputs_markdown
 from dualtele.transport.credentials import check_credentials
 
@@ -132,7 +133,7 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
                f"x_s nrmse {_fmt(m['objectives']['x_s']['nrmse'])}, "
                f"F_e nrmse {_fmt(m['objectives']['F_e']['nrmse'])}"
                + (f", max|S| {m['sliding']['max_abs_S']:.3g}" if m['sliding']['max_abs_S'] is not None else "")
-               + ("" if cfg.scheme == "paper" else f" ({cfg.scheme} scheme)"))
+               + ("" if cfg.scheme == "paper" else f" ({registry.name_of(cfg.scheme)} scheme)"))
     if stop:
         click.echo(f"  stopped: {stop} (outputs written)", err=True)
         sys.exit(EXIT_PEER_LOST)
@@ -143,13 +144,18 @@ def run(config: Path, overrides: tuple[str, ...], out: Path, overwrite: bool, no
 @cli.command()
 @click.option("--markdown", is_flag=True, help="print the field reference as Markdown (docs/config.md)")
 @click.option("--outputs", is_flag=True, help="print the recorded columns of each node as Markdown (docs/outputs.md)")
-@click.option("--scheme", type=click.Choice(("paper", "direct", "wave", "tdpa")), default="paper", show_default=True,
-              help="with --outputs: the columns under this control scheme (docs/schemes.md)")
+@click.option("--scheme", default="paper", show_default=True,
+              help="with --outputs: the columns under this control scheme: a shipped or installed one's name, a "
+                   "module or a .py file (docs/schemes.md, docs/extending.md)")
 def schema(markdown: bool, outputs: bool, scheme: str) -> None:
     """Print the configuration schema (JSON schema, or the Markdown field reference), or the
     nodes' recorded columns (from the signal declaration)."""
     if outputs:
-        click.echo(outputs_markdown(scheme))
+        try:
+            ref = registry.resolve(scheme, Path.cwd())
+        except registry.SchemeError as e:
+            raise UserError(f"schema --scheme: {e}") from None
+        click.echo(outputs_markdown(ref))
     elif markdown:
         click.echo(schema_markdown())
     else:

@@ -5,13 +5,22 @@ numpy spends ~1 µs per call on dispatch; numba compiles the same Python source 
 code (measured in `scripts/bench_kernels.py`), installs from a wheel without a compiler, and
 runs the source unchanged as plain Python with `NUMBA_DISABLE_JIT=1` (debugging, coverage).
 
-The cache: numba only notices a change to the file of the function it caches, not to the
-kernels that function calls from other files. So the cache lives in a folder named after a
-fingerprint of every kernel module's source (the files of `KERNEL_PACKAGES` and this one):
-any edit to any of them starts a fresh cache. The folder is `$DUALTELE_CACHE_DIR`, else
-`$XDG_CACHE_HOME/dualtele/kernels` (default `~/.cache/...`), so a read-only installation
-still caches; where no folder is writable, the kernels compile at every start (a warning
-says so). `NUMBA_CACHE_DIR`, if set, takes the place of the default root.
+The cache follows the edit. numba keys a cached kernel on its own bytecode and invalidates it
+when the file it is defined in changes, but it does not notice a change to a kernel it calls
+from another file, nor to a constant it reads from one (a block's offsets). So each kernel's
+cache key here also holds the fingerprint of its *source closure* (`closure_fingerprint`):
+the bytecode of everything it calls, transitively, and the values of the globals it reads
+(a block's offsets, a law's constants). Editing one law recompiles what calls that law and
+nothing else; a comment, or a module no kernel calls (`analysis/`, `io/`), recompiles
+nothing. The folder is `$DUALTELE_CACHE_DIR`, else `$XDG_CACHE_HOME/dualtele/kernels`
+(default `~/.cache/...`), one sub-folder per numba version, so a read-only installation
+still caches; where no folder is writable, the kernels compile at every start (a warning says
+so). `NUMBA_CACHE_DIR`, if set, takes the place of the default root.
+
+`specialize(kernel, NAME=value, ...)` is the one step, transformed: a copy of a kernel, and of
+every kernel on its call paths that reads one of the names, with those globals bound to
+other values (runtime/kernels.py binds a scheme's two laws into the node step this way, so a
+run compiles only its scheme's laws). A copy is named and cached after its bindings.
 
 A cold cache costs a compile of tens of seconds (README), which used to pass in silence: the first
 kernel that has to be compiled (numba's "numba:compile" event fires on a cache miss only)
@@ -26,24 +35,18 @@ import os
 import shutil
 import sys
 import time
+import types as pytypes
 from pathlib import Path
 
 import numba
+import numpy as np
 from numba.core import event as numba_event
 from numba.core import types
+from numba.core.caching import FunctionCache
+from numba.core.dispatcher import Dispatcher
+from numba.core.extending import _Intrinsic
 
 PACKAGE = Path(__file__).resolve().parent
-KERNEL_PACKAGES = ("control", "devices", "estimation", "safety", "nodes", "messages", "network", "batch", "transport",
-                   "runtime")
-
-
-def fingerprint() -> str:
-    h = hashlib.sha256(numba.__version__.encode())
-    files = [PACKAGE / "jit.py", PACKAGE / "blocks.py"] + sorted(p for d in KERNEL_PACKAGES for p in (PACKAGE / d).glob("*.py"))
-    for p in files:
-        h.update(p.relative_to(PACKAGE).as_posix().encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
 
 
 def _writable(d: Path) -> bool:
@@ -63,15 +66,15 @@ def cache_dir() -> Path | None:
         root = Path(base)
     else:
         root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "dualtele" / "kernels"
-    d = root / fingerprint()
+    d = root / f"numba-{numba.__version__}"
     if not d.is_dir() and _writable(d):
         _prune(root, keep=d)
     return d if _writable(d) else None
 
 
 def _prune(root: Path, keep: Path, age_s: float = 7 * 86400) -> None:
-    """Remove the caches of other source versions untouched for a week (each edit of a kernel
-    module starts a new one; a user's upgrade leaves the old one behind)."""
+    """Remove the caches of other numba versions (and the per-source-version folders of
+    earlier releases) untouched for a week: a user's upgrade leaves the old one behind."""
     for old in root.iterdir():
         try:
             if old != keep and old.is_dir() and time.time() - old.stat().st_mtime > age_s:
@@ -137,6 +140,100 @@ if not DISABLED:
     atexit.register(compile_finished)          # a command whose runner does not call it
 
 
+# --- the source closure of a kernel: what its cache key holds beyond numba's own key
+_LEAF = (int, float, complex, bool, str, bytes, type(None))
+_MEMO: dict[int, tuple[object, str]] = {}        # id(function) -> (function, fingerprint)
+
+
+def _code_parts(code) -> tuple[list, set]:
+    """A code object's bytecode and constants (nested code objects too: comprehensions,
+    inner functions) as parts to hash, and every global or attribute name it reads."""
+    parts, names = [code.co_code, repr(code.co_names).encode()], set(code.co_names)
+    for c in code.co_consts:
+        if isinstance(c, pytypes.CodeType):
+            p, n = _code_parts(c)
+            parts += p
+            names |= n
+        else:
+            parts.append(repr(c).encode())
+    return parts, names
+
+
+def _function(value):
+    """The Python function behind a kernel or an intrinsic (what compiled code can call; a
+    plain function is code numba does not compile, counted by its name), else None. With
+    NUMBA_DISABLE_JIT=1 a kernel is its plain function."""
+    if isinstance(value, Dispatcher):
+        return value.py_func
+    if isinstance(value, _Intrinsic):
+        return value._defn
+    if DISABLED and isinstance(value, pytypes.FunctionType) and value.__module__.split(".")[0] != "numpy":
+        return value
+    return None
+
+
+def _value_part(value, names: set, depth: int = 0) -> bytes:
+    """What a global read by a kernel contributes to its fingerprint: a function's (a
+    kernel's) own closure fingerprint, a constant's repr (a block's offsets: a namedtuple of
+    ints), an array's bytes, a module's attributes that the kernel names, else the object's
+    qualified name (numpy's and numba's functions and types: their versions are in the key)."""
+    fn = _function(value)
+    if fn is not None:
+        return closure_fingerprint(fn).encode()
+    if isinstance(value, _LEAF) or (isinstance(value, tuple) and all(isinstance(v, _LEAF) for v in value)):
+        return repr(value).encode()
+    if isinstance(value, np.ndarray):
+        return value.dtype.str.encode() + repr(value.shape).encode() + value.tobytes()
+    if isinstance(value, pytypes.ModuleType):
+        if depth > 0:
+            return value.__name__.encode()
+        return value.__name__.encode() + b"".join(
+            n.encode() + _value_part(getattr(value, n), names, depth + 1)
+            for n in sorted(names) if hasattr(value, n))
+    if isinstance(value, tuple):
+        return b"(" + b",".join(_value_part(v, names, depth + 1) for v in value) + b")"
+    return f"{getattr(value, '__module__', '')}.{getattr(value, '__qualname__', type(value).__qualname__)}".encode()
+
+
+def closure_fingerprint(fn) -> str:
+    """A hash of `fn`'s bytecode and constants and, for every global it reads (and every
+    closure cell), of that value: for a function called from it, its own closure fingerprint,
+    transitively. Comments and line numbers do not count; computed once per function."""
+    hit = _MEMO.get(id(fn))
+    if hit is not None and hit[0] is fn:
+        return hit[1]
+    _MEMO[id(fn)] = (fn, "cycle")               # a recursive call path hashes as a marker
+    parts, names = _code_parts(fn.__code__)
+    g = fn.__globals__
+    for n in sorted(names):
+        if n in g:
+            parts.append(n.encode() + b"=" + _value_part(g[n], names))
+    for cell in fn.__closure__ or ():
+        parts.append(_value_part(cell.cell_contents, names))
+    h = hashlib.sha256(b"\0".join(parts)).hexdigest()[:16]
+    _MEMO[id(fn)] = (fn, h)
+    return h
+
+
+class _ClosureCache(FunctionCache):
+    """numba's per-function cache, keyed also on the kernel's source closure and its compile
+    options (numba keys on the function's own bytecode, and drops the index when its file
+    changes, but not when a callee in another file does)."""
+
+    def __init__(self, py_func, options: str):
+        super().__init__(py_func)
+        self._options = options
+
+    def _index_key(self, sig, codegen):
+        sig_key, magic, own = super()._index_key(sig, codegen)
+        return sig_key, magic, own + (closure_fingerprint(self._py_func), self._options, np.__version__)
+
+
+def _cached(dispatcher, options: str):
+    dispatcher._cache = _ClosureCache(dispatcher.py_func, options)
+    return dispatcher
+
+
 def kernel(fn=None, *, parallel: bool = False, nogil: bool = False, inline: bool = False):
     """`numba.njit(cache=True)` with the cache in `CACHE_DIR`; plain Python when disabled.
     `@kernel(parallel=True)`: numba's parallel mode, whose `numba.prange` loops run on its
@@ -155,13 +252,19 @@ def kernel(fn=None, *, parallel: bool = False, nogil: bool = False, inline: bool
         return numba.njit(fn)
     opts = dict(error_model="numpy", parallel=parallel, nogil=nogil, inline="always" if inline else "never")
     if CACHE_DIR is None:
-        return _one_version(numba.njit(cache=False, **opts)(fn))
-    saved = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
-    try:
-        return _one_version(numba.njit(cache=True, **opts)(fn))
-    finally:
-        numba.config.CACHE_DIR = saved
+        out = _one_version(numba.njit(cache=False, **opts)(fn))
+    else:
+        saved = numba.config.CACHE_DIR
+        numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
+        try:
+            out = _cached(_one_version(numba.njit(cache=True, **opts)(fn)), repr(sorted(opts.items())))
+        finally:
+            numba.config.CACHE_DIR = saved
+    _OPTIONS[id(out)] = (out, dict(parallel=parallel, nogil=nogil, inline=inline))
+    return out
+
+
+_OPTIONS: dict[int, tuple[object, dict]] = {}       # id(kernel) -> (kernel, its decorator's options)
 
 
 def _one_version(dispatcher):
@@ -178,3 +281,69 @@ def _one_version(dispatcher):
 
     dispatcher.get_call_template = get_call_template
     return dispatcher
+
+
+# --- one step, transformed: a kernel with some globals bound to other values
+_SPECIAL: dict[tuple, object] = {}
+
+
+def _reads(fn, names: frozenset, seen: dict) -> bool:
+    """Whether `fn`, or a function on one of its call paths, reads one of `names` as a global."""
+    key = id(fn)
+    if key in seen:
+        return seen[key]
+    seen[key] = False
+    _, read = _code_parts(fn.__code__)
+    hit = bool(read & names & fn.__globals__.keys())
+    if not hit:
+        for n in read & fn.__globals__.keys():
+            callee = _function(fn.__globals__[n])
+            if callee is not None and callee.__module__ != "numba" and _reads(callee, names, seen):
+                hit = True
+                break
+    seen[key] = hit
+    return hit
+
+
+def _binding_tag(bindings: dict) -> str:
+    """A name for a set of bindings, the same in every process: the compiled symbols of a copy
+    are named after its qualified name, and two copies compiled in two processes under one name
+    (numba numbers functions per process) would be taken for one another when both are loaded
+    from the cache into a third."""
+    h = hashlib.sha256()
+    for n in sorted(bindings):
+        h.update(n.encode() + b"=" + _value_part(bindings[n], set()))
+    return h.hexdigest()[:10]
+
+
+def specialize(kern, **bindings):
+    """A copy of kernel `kern` in which each global NAME reads `bindings[NAME]`: every kernel
+    on its call paths that reads one of the names is copied too (with the copies of its
+    callees), the others are shared. The copy compiles and caches as a kernel of its own
+    (same decorator options) under a name of its own (`_binding_tag`); the same kernel and
+    bindings give the same copy."""
+    key = (id(kern),) + tuple(sorted((n, id(v)) for n, v in bindings.items()))
+    if key in _SPECIAL:
+        return _SPECIAL[key]
+    fn = _function(kern)
+    names = frozenset(bindings)
+    seen: dict = {}
+    if not _reads(fn, names, seen):
+        raise ValueError(f"specialize: {fn.__qualname__} reads none of {sorted(names)}")
+    g = dict(fn.__globals__)
+    _, read = _code_parts(fn.__code__)
+    for n in read & g.keys():
+        if n in bindings:
+            g[n] = bindings[n]
+        else:
+            callee = _function(g[n])
+            if callee is not None and _reads(callee, names, seen) and not isinstance(g[n], _Intrinsic):
+                g[n] = specialize(g[n], **bindings)
+    copy = pytypes.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = f"{fn.__qualname__}__{_binding_tag(bindings)}"
+    copy.__module__, copy.__doc__ = fn.__module__, fn.__doc__
+    opts = _OPTIONS.get(id(kern), (None, {}))[1] if not DISABLED else {}
+    out = copy if DISABLED else kernel(copy, **opts)
+    _SPECIAL[key] = out
+    _SPECIAL[key + ("keep",)] = (kern, tuple(bindings.values()))    # the ids above stay theirs
+    return out

@@ -13,17 +13,20 @@ then, per peer, a received block `rx_<peer>_seq` plus a copy of that peer's sent
 recorded row is that vector. Adding a field to a message is one `Signal(..., sent=True)` line
 below plus the kernel line that computes it.
 
-Each control scheme (`scheme:` in the config, docs/schemes.md) has a declaration of its own:
-the paper's is the layout and wire format the project has always had; the baselines keep
-the paper's measured and objective signals under the same names and add what their channels
-carry (wave variables, energies), so that one layout never serves two schemes and the
-paper's stays exactly as it was. Every function here takes the scheme, "paper" by default.
+Each control scheme (`scheme:` in the config, docs/schemes.md) declares its signals in its
+own module (dualtele/schemes/, docs/extending.md), built from the shared signals below: the
+paper's is the layout and wire format the project has always had; the baselines keep the
+paper's measured and objective signals under the same names and add what their channels carry
+(wave variables, energies), so that one layout never serves two schemes. Every function here
+takes the scheme's reference (schemes/registry.py), "paper" by default.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
+
+from dualtele.schemes import registry
 
 AXES = ("x", "y")
 JOINTS = ("1", "2")
@@ -97,89 +100,6 @@ F_ED = Signal("F_ed", 2, "N", "desired environment force (eq. 9) as the slave sa
 TAU = Signal("tau", 2, "N m", "joint torques commanded", labels=JOINTS)
 SAT_S = Signal("saturated", 1, "-", "1 where the command was limited by `torque_limit`")
 
-_MASTER = (
-    T, X_MEAS, XD_MEAS,
-    Signal("acc", 2, "m/s^2", "measured acceleration: low-passed finite difference of xd_meas", True, "acceleration"),
-    Signal("a_model", 2, "m/s^2", "model acceleration a_m of eqs. 12-13", True, "acceleration"),
-    F_H_USED, X, XD, F_H, F_H_SENSOR,
-    Signal("F_h_hat", 2, "N", "Kalman observer estimate of the hand force (eqs. 36-49)", symbol="F_h{i}_hat"),
-    Signal("r", 2, "N", "reflected force r_i = the desired hand force F_hid (eqs. 7, 8, 10, 11)", symbol="F_hd{i}"),
-    X_DES,
-    Signal("F_cmd", 2, "N", "Cartesian force command sent to the device (eqs. 12, 13)"),
-    SAT_M, SAFE, ENGAGE,
-)
-
-_SLAVE = (
-    T, X_MEAS, XD_MEAS, F_E_USED, X, XD, F_E, F_E_SENSOR,
-    Signal("F_e_hat", 2, "N", "Kalman observer estimate of the environment force", symbol="F_e_hat"),
-    X_SD, E, ED,
-    Signal("S", 2, "m/s", "sliding variable (eq. 19)", symbol="S"),
-    Signal("a_s", 2, "m/s^2", "commanded tip acceleration (eqs. 20, 21)"),
-    F_ED, TAU, SAT_S, SAFE, ENGAGE,
-)
-
-# The baseline schemes (docs/schemes.md): the paper's objectives (x_sd, x_des, r, F_ed) are
-# recorded as each node saw them, so that every scheme is measured the same way; the
-# scheme's own signals sit between the objectives and the command. Waves and energies carry
-# no magnitude limit of their own (finite only): a wave's bound depends on its impedance, and
-# the force and velocity it encodes are bounded where they are measured.
-_DEVICE_HAT = Signal("F_h_hat", 2, "N", "Kalman observer estimate of the hand force (device model m_dev, "
-                     "input F_cmd)", symbol="F_h{i}_hat")
-_R_DES = Signal("r", 2, "N", "desired hand force F_hid (eqs. 7, 8): the eqs. 10-11 sum of received forces",
-                symbol="F_hd{i}")
-_F_CMD = Signal("F_cmd", 2, "N", "Cartesian force command sent to the device")
-_ROBOT_HAT = Signal("F_e_hat", 2, "N", "Kalman observer estimate of the environment force (nominal mass, "
-                    "input F_s)", symbol="F_e_hat")
-_X_REF = Signal("x_ref", 2, "m", "the position the slave's PD tracks")
-_F_S = Signal("F_s", 2, "N", "the slave's PD force command (tau = J^T F_s + h)")
-
-
-def _baseline(master_extra: tuple, slave_extra: tuple) -> dict:
-    return {
-        "master": (T, X_MEAS, XD_MEAS, F_H_USED, X, XD, F_H, F_H_SENSOR, _DEVICE_HAT, _R_DES, X_DES,
-                   *master_extra, _F_CMD, SAT_M, SAFE, ENGAGE),
-        "slave": (T, X_MEAS, XD_MEAS, F_E_USED, X, XD, F_E, F_E_SENSOR, _ROBOT_HAT, X_SD, _X_REF, E, ED, F_ED,
-                  _F_S, *slave_extra, TAU, SAT_S, SAFE, ENGAGE),
-    }
-
-
-def _per_channel(name: str, width: int, unit: str, doc: str, ends: tuple, sent: bool = False) -> tuple:
-    """One signal per channel end: `<name>_<end>` (a master's ends: s, o; the slave's: m1, m2)."""
-    return tuple(Signal(f"{name}_{e}", width, unit, doc.format(end=w), sent) for e, w in ends)
-
-
-_M_ENDS = (("s", "the slave"), ("o", "the other master"))
-_S_ENDS = (("m1", "master 1"), ("m2", "master 2"))
-_WAVE = "sqrt(W)"
-_TDPA = {
-    "master": (*_per_channel("E_in", 1, "J", "energy in at this end of the channel to {end} (TDPA, sent)", _M_ENDS, True),
-               *_per_channel("E_out", 1, "J", "energy out at this end of the channel to {end} (TDPA)", _M_ENDS),
-               *_per_channel("E_pc", 1, "J", "energy the passivity controller dissipated on the channel to {end}",
-                             _M_ENDS),
-               Signal("F_pc", 2, "N", "force the passivity controllers added (opposing the hand)")),
-    "slave": (*_per_channel("E_in", 1, "J", "energy in at this end of the channel to {end} (TDPA, sent)", _S_ENDS, True),
-              *_per_channel("E_out", 1, "J", "energy out at this end of the channel to {end} (TDPA)", _S_ENDS),
-              *_per_channel("E_pc", 1, "J", "energy the passivity controller dissipated on the channel to {end}",
-                            _S_ENDS),
-              Signal("v_pc", 2, "m/s", "velocity the passivity controllers took off the reference")),
-}
-_WAVES = {
-    "master": (*_per_channel("wave", 2, _WAVE, "wave variable sent to {end}", _M_ENDS, True),
-               *_per_channel("F_w", 2, "N", "force of the wave channel to {end} (opposing the hand)", _M_ENDS),
-               *_per_channel("E", 1, "J", "energy in at this end of the wave channel to {end}", _M_ENDS)),
-    "slave": (*_per_channel("wave", 2, _WAVE, "wave variable sent to {end}", _S_ENDS, True),
-              *_per_channel("E", 1, "J", "energy in at this end of the wave channel to {end}", _S_ENDS)),
-}
-
-SCHEMES = ("paper", "direct", "wave", "tdpa")
-SIGNALS = {
-    "paper": {"master": _MASTER, "slave": _SLAVE},
-    "direct": _baseline((), ()),
-    "wave": _baseline(_WAVES["master"], _WAVES["slave"]),
-    "tdpa": _baseline(_TDPA["master"], _TDPA["slave"]),
-}
-
-
 @dataclass(frozen=True)
 class Received:
     """Where a node keeps the newest message accepted from one peer."""
@@ -215,9 +135,8 @@ class Layout:
 
 
 def own_signals(node: str, scheme: str = "paper") -> tuple[Signal, ...]:
-    if scheme not in SIGNALS:
-        raise ValueError(f"unknown scheme {scheme!r} (one of {', '.join(SCHEMES)})")
-    return SIGNALS[scheme][ROLE[node]]
+    """The signals `node` declares under `scheme` (its declaration: dualtele/schemes/)."""
+    return registry.get(scheme).signals[ROLE[node]]
 
 
 def sent_signals(node: str, scheme: str = "paper") -> tuple[Signal, ...]:
@@ -268,7 +187,7 @@ NODE_TAG = {"m1": "m1", "m2": "m2", "slave": "s"}       # a node's subscript in 
 
 def signal(node: str, name: str, scheme: str = "paper") -> Signal:
     """The declaration of a node's own signal `name`."""
-    for s in SIGNALS[scheme][ROLE[node]]:
+    for s in own_signals(node, scheme):
         if s.name == name:
             return s
     raise KeyError(f"{node} has no signal {name!r} under the {scheme} scheme")

@@ -29,7 +29,8 @@ from dualtele.config import base_dir_of, build_config, to_plain
 from dualtele.io.metrics import OBJECTIVES
 from dualtele.io.rundir import OutputError, check_writable, write_json_atomic
 from dualtele.runtime.lockstep import run as run_lockstep
-from dualtele.topology import SCHEMES, symbol
+from dualtele.schemes import registry
+from dualtele.topology import symbol
 
 MAX_SERIES_POINTS = 4000            # samples per overlaid series kept for the figures
 
@@ -39,15 +40,21 @@ class CompareError(ValueError):
 
 
 def parse_schemes(text: str) -> tuple[str, ...]:
+    """The schemes of a comma-separated list (names, modules, or .py files relative to the
+    current folder) -> their references (schemes/registry.py `resolve`)."""
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     if not names:
         raise CompareError("--schemes: no scheme given")
-    bad = [s for s in names if s not in SCHEMES]
-    if bad:
-        raise CompareError(f"--schemes: unknown {', '.join(map(repr, bad))} (one of {', '.join(SCHEMES)})")
-    if len(set(names)) != len(names):
+    refs = []
+    for n in names:
+        try:
+            refs.append(registry.resolve(n, Path.cwd()))
+        except registry.SchemeError as e:
+            raise CompareError(f"--schemes: {e}") from None
+    shown = [registry.get(r).name for r in refs]
+    if len(set(shown)) != len(shown):
         raise CompareError("--schemes: a scheme is listed twice")
-    return names
+    return tuple(refs)
 
 
 @dataclass(frozen=True)
@@ -83,22 +90,23 @@ def run_scheme(task: SchemeTask) -> dict:
 
     t0 = time.perf_counter()
     cfg = task.config()
-    res = run_lockstep(cfg, out_dir=task.out / task.scheme, overwrite=task.overwrite)
+    name = registry.get(cfg.scheme).name
+    res = run_lockstep(cfg, out_dir=task.out / name, overwrite=task.overwrite)
     m, data = res.metrics, res.data
     entry: dict[str, Any] = {
-        "scheme": task.scheme, "within_limits": bool(m["within_limits"]), "diverged": m.get("diverged"),
+        "scheme": name, "within_limits": bool(m["within_limits"]), "diverged": m.get("diverged"),
         "nrmse": {k: v["nrmse"] for k, v in m["objectives"].items()},
         "rms": {k: v["rms"] for k, v in m["objectives"].items()},
         "peak_force_N": {symbol(n, f): _peak(data, n, f) for n, f in (("m1", "F_h"), ("m2", "F_h"), ("slave", "F_e"))},
         "energy_J": work(data),
-        "run": str(task.out / task.scheme),
+        "run": str(task.out / name),
     }
-    bal = channel_balance(data, task.scheme)
+    bal = channel_balance(data, name)
     if bal:
         entry["channel_balance_min_J"] = {ch: float(b.min()) for ch, b in bal.items()}
         entry["channel_balance_final_J"] = {ch: float(b[-1]) for ch, b in bal.items()}
-    if task.scheme == "tdpa":
-        entry["dissipated_J"] = dissipated(data, task.scheme)
+    if name == "tdpa":
+        entry["dissipated_J"] = dissipated(data, name)
     series = {}
     for name, (node, act, des) in OBJECTIVES.items():
         c = data[node]
@@ -152,9 +160,9 @@ def compare(cfg, source: str, schemes: tuple[str, ...], out: Path, workers: int 
                 except OutputError:
                     raise
                 except Exception as e:           # one scheme failing leaves the others' results
-                    entries[t.scheme] = {"scheme": t.scheme, "error": f"{type(e).__name__}: {e}"}
+                    entries[t.scheme] = {"scheme": registry.get(t.scheme).name, "error": f"{type(e).__name__}: {e}"}
                 if bar is not None:
-                    bar.set_postfix_str(t.scheme)
+                    bar.set_postfix_str(registry.get(t.scheme).name)
                     bar.update(1)
     except BaseException:
         ex.shutdown(wait=False, cancel_futures=True)
@@ -167,8 +175,9 @@ def compare(cfg, source: str, schemes: tuple[str, ...], out: Path, workers: int 
     figures = objective_figures(ordered, out, f"{cfg.name}: alpha = {cfg.alpha}, d = ({cfg.delays.d1}, "
                                 f"{cfg.delays.d2}, {cfg.delays.d3}) s")
     table = table_markdown(ordered)
-    (out / "compare.md").write_text(f"# {cfg.name}: {', '.join(schemes)}\n\n{table}\n")
-    summary = {"config": source, "config_hash": cfg.hash(), "schemes": list(schemes), "workers": n,
+    names = [e["scheme"] for e in ordered]
+    (out / "compare.md").write_text(f"# {cfg.name}: {', '.join(names)}\n\n{table}\n")
+    summary = {"config": source, "config_hash": cfg.hash(), "schemes": names, "workers": n,
                "wall_s": round(time.perf_counter() - t0, 3), "table": str(out / "compare.md"),
                "figures": [str(p) for p in figures],
                "results": {e["scheme"]: {k: v for k, v in e.items() if k != "series"} for e in ordered}}

@@ -5,7 +5,7 @@ A config is loaded once at start (`load_config`), optionally overridden with dot
 ``json_schema_extra={"unit": ...}``; `docs/config.md` is generated from the schema
 (`dualtele schema --markdown`). The modules: `base` (fields with units, the strict model),
 `profiles` (operator intents), `blocks` (simulation and controllers), `runtime` (transport,
-Rerun, safety), `schemes` (the control scheme, the baselines' parameters), `workspace`
+Rerun, safety), `schemes` (the control scheme and the schemes' blocks, from their declarations), `workspace`
 (whole-config checks), `network` (channel models), `experiment` (the root, its plain form and
 hash), `load` (YAML, overrides, validation), `markdown` (the field reference).
 """
@@ -22,7 +22,7 @@ from dualtele.config.network import DIRECTIONS, DelayModel, GilbertElliott, Link
 from dualtele.config.profiles import AxisProfiles, Constant, CsvSamples, Profile, Sine, Step, Waypoints
 from dualtele.config.runtime import (ENDPOINT_PROTOCOLS, NodeEndpoints, RerunCfg, Safety, Transport,
                                      endpoint_problem)
-from dualtele.config.schemes import SCHEMES, Schemes, SlavePD, TdpaCfg, WaveCfg
+from dualtele.config.schemes import SchemeBlocks
 from dualtele.config.sampling import read_csv_samples, sample_axes, sample_profile
 from dualtele.config.workspace import FieldProblem, check_workspace
 
@@ -32,7 +32,7 @@ __all__ = [
     "Slave", "Timing", "Experiment", "base_dir_of", "config_hash", "dump_yaml", "to_plain", "build_config",
     "load_config", "parse_override", "read_yaml", "set_dotted", "yaml_load", "schema_markdown", "field_unit", "AxisProfiles",
     "Constant", "CsvSamples", "Profile", "Sine", "Step", "Waypoints", "ENDPOINT_PROTOCOLS", "NodeEndpoints",
-    "RerunCfg", "Safety", "Transport", "endpoint_problem", "SCHEMES", "Schemes", "SlavePD", "TdpaCfg", "WaveCfg",
+    "RerunCfg", "Safety", "Transport", "endpoint_problem", "SchemeBlocks",
     "FieldProblem", "check_workspace", "sample_profile", "sample_axes", "read_csv_samples",
     "DIRECTIONS", "DelayModel", "GilbertElliott", "Link", "Loss", "Network", "direction_key",
 ]

@@ -7,13 +7,13 @@ import json
 from pathlib import Path
 
 import yaml
-from pydantic import Field, PrivateAttr, ValidationInfo, model_validator
+from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
 from dualtele.config.base import Q, Strict
 from dualtele.config.blocks import Delays, Environment, Limits, Master, Output, Slave, Timing
 from dualtele.config.network import Network, check_network
 from dualtele.config.runtime import RerunCfg, Safety, Transport
-from dualtele.config.schemes import SchemeName, Schemes, scheme_field
+from dualtele.config.schemes import SchemeBlocks, resolve_scheme, scheme_blocks, scheme_field
 from dualtele.config.workspace import check_workspace
 from dualtele.topology import channel
 
@@ -22,8 +22,8 @@ class Experiment(Strict):
     description: str = Q("", "-", "free text")
     timing: Timing = Field(default_factory=Timing)
     alpha: float = Q(0.5, "-", "dominance factor: authority of operator 1", ge=0, le=1)
-    scheme: SchemeName = scheme_field()
-    schemes: Schemes = Field(default_factory=Schemes)
+    scheme: str = scheme_field()
+    schemes: SchemeBlocks = Field(default_factory=SchemeBlocks, validate_default=True)
     delays: Delays = Field(default_factory=Delays)
     network: Network = Field(default_factory=Network)
     m1: Master = Field(default_factory=Master)
@@ -37,6 +37,16 @@ class Experiment(Strict):
     safety: Safety = Field(default_factory=Safety)
     _base_dir: Path | None = PrivateAttr(None)
     _hash: str | None = PrivateAttr(None)         # the model is frozen: its hash, once computed
+
+    @field_validator("scheme")
+    @classmethod
+    def _scheme(cls, v: str, info: ValidationInfo) -> str:
+        return resolve_scheme(v, (info.context or {}).get("base_dir"))
+
+    @field_validator("schemes", mode="before")
+    @classmethod
+    def _blocks(cls, v, info: ValidationInfo) -> SchemeBlocks:
+        return scheme_blocks(v, info.data.get("scheme"))
 
     @model_validator(mode="after")
     def _workspace(self, info: ValidationInfo) -> "Experiment":

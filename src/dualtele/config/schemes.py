@@ -1,45 +1,77 @@
-"""The control scheme of an experiment and the parameters of the baseline schemes
-(docs/schemes.md): `scheme` selects one, the `schemes` block holds every baseline's
-parameters (only the selected scheme's are used; the paper's own law keeps its parameters in
-the `m1`, `m2` and `slave` blocks)."""
+"""The control scheme of an experiment (`scheme:`) and the parameters of the schemes
+(`schemes:`), both from the schemes' own declarations (dualtele/schemes/, docs/extending.md):
+`scheme` names a shipped or installed scheme, an importable module or a .py file relative to
+the config (kept as the file's absolute path, so that a node process and a copied config
+find it again); `schemes.<key>` is a block some scheme declares (only the selected scheme's
+are used; the paper's own law keeps its parameters in the `m1`, `m2` and `slave` blocks).
+Every shipped scheme's blocks and the selected one's are filled with their defaults, so a
+run's config.yaml says every value it ran with."""
 
 from __future__ import annotations
 
-from typing import Literal
+from pathlib import Path
 
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, ValidationError
 
-from dualtele.config.base import Q, Strict
-from dualtele.topology import SCHEMES
+from dualtele.config.base import Q
+from dualtele.schemes import registry
 
-SchemeName = Literal[SCHEMES]          # the schemes the signal declaration knows (topology.py)
-SCHEME_DOC = ("control scheme: paper (the sliding-mode impedance law, eqs. 10-22), direct (force reflection "
-              "without compensation), wave (wave variables on every channel), tdpa (direct with time-domain "
-              "passivity control on every channel); docs/schemes.md")
-
-
-class SlavePD(Strict):
-    """The baselines' slave law: F_s = K (x_ref - x_s) + B (v_ref - xd_s), tau = J^T F_s + h."""
-    K: float = Q(1000.0, "N/m", "stiffness of the slave's Cartesian PD", gt=0)
-    B: float = Q(60.0, "N s/m", "damping of the slave's Cartesian PD", ge=0)
+SCHEME_DOC = ("control scheme: a shipped one (paper: the sliding-mode impedance law, eqs. 10-22; direct: force "
+              "reflection without compensation; wave: wave variables on every channel; tdpa: direct with "
+              "time-domain passivity control on every channel), an installed one, an importable module or a .py "
+              "file relative to the config; docs/schemes.md, docs/extending.md")
 
 
-class WaveCfg(Strict):
-    b: float = Q(20.0, "N s/m", "wave impedance of the master-slave channels (d1, d2)", gt=0)
-    b_masters: float = Q(20.0, "N s/m", "wave impedance of the master-master channel d3 (0: no d3 line)", ge=0)
-
-
-class TdpaCfg(Strict):
-    control: bool = Q(True, "-", "run the passivity controllers (false: observers only, the direct scheme "
-                      "with its channels' energies recorded)")
-
-
-class Schemes(Strict):
-    """Parameters of the baseline schemes (`scheme: direct | wave | tdpa`)."""
-    slave_pd: SlavePD = Field(default_factory=SlavePD)
-    wave: WaveCfg = Field(default_factory=WaveCfg)
-    tdpa: TdpaCfg = Field(default_factory=TdpaCfg)
+class SchemeBlocks(BaseModel):
+    """The schemes' config blocks by key (`schemes.slave_pd`, `schemes.wave`, ...): each
+    validated against the model its scheme declares (unknown keys refused)."""
+    model_config = ConfigDict(extra="allow", frozen=True)
 
 
 def scheme_field():
     return Q("paper", "-", SCHEME_DOC)
+
+
+def resolve_scheme(ref: str, base_dir: Path | None) -> str:
+    """The reference the config keeps for `ref` (registry.resolve); ValueError naming it."""
+    try:
+        return registry.resolve(ref, base_dir)
+    except registry.SchemeError as e:
+        raise ValueError(str(e)) from None
+
+
+def declared_blocks(scheme: str | None) -> dict[str, type]:
+    """key -> model of every block a shipped scheme or the selected one declares."""
+    out: dict[str, type] = {}
+    for s in registry.load_all() + ((registry.get(scheme),) if scheme else ()):
+        for key, model in s.config.items():
+            if out.setdefault(key, model) is not model:
+                raise ValueError(f"schemes.{key} is declared by two schemes with different models")
+    return out
+
+
+def scheme_blocks(raw, scheme: str | None) -> SchemeBlocks:
+    """`schemes:` as given (a mapping, or SchemeBlocks) -> every declared block validated, the
+    missing ones at their defaults."""
+    if isinstance(raw, SchemeBlocks):
+        raw = {k: v for k, v in (raw.model_extra or {}).items()}
+    if not isinstance(raw, dict):
+        raise ValueError(f"schemes must be a mapping of blocks, got {type(raw).__name__}")
+    models = declared_blocks(scheme)
+    unknown = sorted(set(raw) - set(models))
+    if unknown:
+        raise ValueError(f"no scheme declares the block{'s' if len(unknown) > 1 else ''} "
+                         f"{', '.join(map(repr, unknown))} (declared: {', '.join(sorted(models)) or 'none'})")
+    out = {}
+    for key, model in models.items():
+        v = raw.get(key, {})
+        if isinstance(v, model):
+            out[key] = v
+            continue
+        try:
+            out[key] = model.model_validate(v)
+        except ValidationError as e:
+            first = e.errors()[0]
+            loc = ".".join(str(x) for x in first["loc"])
+            raise ValueError(f"schemes.{key}{'.' + loc if loc else ''}: {first['msg']}") from None
+    return SchemeBlocks(**out)

@@ -84,7 +84,8 @@ class RunWriter:
         self.close_series()
         if self.cfg.output.figures:
             from dualtele.io.figures import write_figures
-            scheme = "" if self.cfg.scheme == "paper" else f" ({self.cfg.scheme} scheme)"
+            from dualtele.schemes.registry import name_of
+            scheme = "" if self.cfg.scheme == "paper" else f" ({name_of(self.cfg.scheme)} scheme)"
             write_figures(data, self.out / "figures", f"{self.cfg.name}{scheme}: alpha = {self.cfg.alpha}, "
                           f"d = ({self.cfg.delays.d1}, {self.cfg.delays.d2}, {self.cfg.delays.d3}) s")
             from dualtele.io.channel_figure import write_network_figure

@@ -4,10 +4,11 @@ Layout, little endian: header `<4sBBBBQq` = magic b"DTEL", version, kind, sender
 (0), sequence number (u64), send time in ns (i64); then the payload: the sender's sent
 signals (topology.py), float64, in the order of its signal vector — a byte copy of that
 slice of the vector. Kinds and sizes follow from the declaration: kind 1 a master's state,
-kind 2 the slave's, under the paper's scheme; a baseline scheme's messages (docs/schemes.md)
-have kinds of their own, 1 + 2 i (masters) and 2 + 2 i (slave) for the i-th scheme of
-`topology.SCHEMES`, so that a node never reads another scheme's payload as its own (reason
-"kind", naming both schemes). `decode` checks size, magic, version, the reserved byte, kind,
+kind 2 the slave's, under the paper's scheme; every other scheme's messages have kinds of their
+own, 1 + 2 w (masters) and 2 + 2 w (slave) for the stable wire id w its declaration gives
+(dualtele/schemes/: the shipped ones 0-3, another's derived from its name, with a collision
+check when it is loaded), so that a node never reads another scheme's payload as its own
+(reason "kind", naming both schemes when the other is known here). `decode` checks size, magic, version, the reserved byte, kind,
 sender and the values (finite, and within the receiver's limits when it passes them) and
 raises `DecodeError` with a reason code (used for per-reason drop counters).
 """
@@ -21,7 +22,8 @@ from typing import NamedTuple
 import numpy as np
 
 from dualtele.messages.validate import first_beyond
-from dualtele.topology import NODES, ROLE, SCHEMES, layout, payload_size
+from dualtele.schemes import registry
+from dualtele.topology import NODES, ROLE, layout, payload_size
 
 MAGIC = b"DTEL"
 VERSION = 2
@@ -33,12 +35,22 @@ SENDER_NAMES = {v: k for k, v in SENDER_IDS.items()}
 
 def kind_of(node: str, scheme: str = "paper") -> int:
     """The header's kind byte of `node`'s messages under `scheme` (paper: 1 master, 2 slave)."""
-    return ROLE_KINDS[ROLE[node]] + 2 * SCHEMES.index(scheme)
+    return ROLE_KINDS[ROLE[node]] + 2 * registry.get(scheme).wire_id
 
 
-SCHEME_SIZES = {(n, sc): HEADER.size + 8 * payload_size(n, sc) for n in NODES for sc in SCHEMES}
-SIZES = {n: SCHEME_SIZES[(n, "paper")] for n in NODES}       # the paper scheme's, per sender
-_SCHEME_OF_KIND = {kind_of(n, sc): sc for n in NODES for sc in SCHEMES}
+def message_size(node: str, scheme: str = "paper") -> int:
+    """Bytes of one message of `node` under `scheme`."""
+    return HEADER.size + 8 * payload_size(node, scheme)
+
+
+def scheme_of_kind(kind: int) -> str | None:
+    """The name of the loaded scheme whose messages have this kind, or None."""
+    for s in registry.loaded():
+        if (kind - 1) // 2 == s.wire_id:
+            return s.name
+    return None
+
+
 _ROLE_KIND = {SENDER_IDS[n]: ROLE_KINDS[ROLE[n]] for n in NODES}
 _LE = sys.byteorder == "little"
 
@@ -113,16 +125,18 @@ def decode(buf: bytes | bytearray | memoryview, limits: dict | None = None, expe
         raise DecodeError("version", f"got {ver}, speak {VERSION}")
     if reserved != 0:                        # version 2 writes 0: anything else is not ours
         raise DecodeError("reserved", str(reserved))
-    if kind not in _SCHEME_OF_KIND:
+    if kind == 0:
         raise DecodeError("kind", str(kind))
     if sid not in SENDER_NAMES or (kind - 1) % 2 + 1 != _ROLE_KIND[sid]:
         raise DecodeError("sender", f"id {sid} with kind {kind}")
     sender = SENDER_NAMES[sid]
     if expect is not None and sender != expect:
         raise DecodeError("sender", f"{sender} on {expect}'s stream")
-    if _SCHEME_OF_KIND[kind] != scheme:
-        raise DecodeError("kind", f"{kind}: {sender} runs the {_SCHEME_OF_KIND[kind]} scheme, this node {scheme}")
-    size = SCHEME_SIZES[(sender, scheme)]
+    if kind != kind_of(sender, scheme):
+        other = scheme_of_kind(kind)
+        runs = f"the {other} scheme" if other else "a scheme not loaded here"
+        raise DecodeError("kind", f"{kind}: {sender} runs {runs}, this node {registry.get(scheme).name}")
+    size = message_size(sender, scheme)
     if len(buf) != size:
         raise DecodeError("size", f"{len(buf)} bytes, {sender}'s messages are {size}")
     v = np.frombuffer(buf, dtype="<f8", offset=HEADER.size)

@@ -3,7 +3,7 @@ index table: dualtele/blocks.py) and the compiled pieces around a law — the ar
 the force observer before it, the writes of what the device sensed, of a master's reference,
 desired position and command, and of a slave's desired force, torque and flags after it.
 
-A law is a `Law` (nodes/laws.py holds them all): its tick kernel, its blocks (the shared
+A law is a `Law` (a scheme's declaration names its two: dualtele/schemes/): its tick kernel, its blocks (the shared
 ones extended with its own fields) and the packing of its own parameters from the config.
 The shared fields come first and keep their offsets in every extension, so the kernels here
 read any law's vectors.

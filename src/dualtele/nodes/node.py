@@ -1,11 +1,10 @@
 """The node objects: one `MasterNode` and one `SlaveNode` for every scheme, each the compiled
-tick of a `Law` (nodes/laws.py) wired to a device; the runtime owns the clock, the bus and
+tick of a `Law` (its scheme's, dualtele/schemes/) wired to a device; the runtime owns the clock, the bus and
 the records, and the same object runs in the lock-step runner and in a process.
 
 A node's vectors are its law's declared blocks (nodes/common.py): `P` (parameters, packed
 from the config by name), `S` (state), `T` (the arm terms), `ix` (the index table into its
-signal vector, topology.py). Every node has: `name`, `law_id` (the law's id in
-`laws.law_tick`), `P`, `S`, `T`, `coef`, `ix`, `closed`, `guard`, `cmd` (the command's columns
+signal vector, topology.py). Every node has: `name`, `law` (its scheme's Law for its role), `P`, `S`, `T`, `coef`, `ix`, `closed`, `guard`, `cmd` (the command's columns
 in the vector: F_cmd or tau), `warm_up(row)`, `tick(t_ns, row, g, entered_safe)`, and
 `params` (P by name), `pre_tick(obs)`: what runs in Python before the kernel (Pinocchio's terms where there is no
 closed form, the filterpy recursion of a "recursive" observer), `python_steps` naming it.
@@ -21,7 +20,6 @@ from dualtele.devices.rr import N_TERMS, pinocchio_terms
 from dualtele.devices.sim import arm_terms
 from dualtele.estimation.kalman import initial_state, make_observer, recursive_step
 from dualtele.nodes.common import NS, Law
-from dualtele.nodes.laws import LAW_ID
 from dualtele.safety import SafetyGuard
 from dualtele.topology import layout
 
@@ -45,7 +43,6 @@ class _Node:
 
     def _build(self, cfg, name: str, device, law: Law, arm_cfg, peers: tuple[str, str]) -> None:
         self.name, self.law, self.device = name, law, device
-        self.law_id = LAW_ID[law.name]
         self.kernel = law.tick
         self.layout = layout(name, cfg.scheme)
         self.Ts = cfg.timing.Ts

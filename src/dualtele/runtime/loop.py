@@ -19,7 +19,7 @@ from dualtele.io.timeseries import Columns
 from dualtele.messages.admission import rule_from_config
 from dualtele.messages.validate import limit_vectors
 from dualtele.network.model import link_model
-from dualtele.runtime.step import NI, NOT_RECORDED, NodeArrays, node_step_at
+from dualtele.runtime.step import NI, NOT_RECORDED, NodeArrays
 from dualtele.safety.divergence import DivergenceCheck
 from dualtele.topology import ROLE, layout, peers
 from dualtele.transport.inbox import Inbox
@@ -99,7 +99,7 @@ class NodeLoop:
         chans = [np.zeros(x.shape, x.dtype) for x in a.channels()]     # blank (nothing held), pages untouched
         obs, tr = self.device.observe(), self.device.truth()
         tab = a.address_table(saved[0], saved[1], tuple(saved[2:6]) + (a.law[4],), chans, saved[6:9], a.pub.copy())
-        node_step_at(0, obs.copy(), (tr if tr is not None else np.zeros(8)).copy(), chans[1], chans[2], tab.tab)
+        a.step_at(0, obs.copy(), (tr if tr is not None else np.zeros(8)).copy(), chans[1], chans[2], tab.tab)
 
     def enable(self) -> None:
         """Power the device before the first tick."""

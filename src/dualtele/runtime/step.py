@@ -2,7 +2,8 @@
 
 1. release and admit the messages already arrived (transport/channel.py `poll`);
 2. the watchdog, engagement and the stop ramp (safety/state.py `guard_update`);
-3. the law (nodes/laws.py `law_tick`), with the slave's hold cue (went safe now, or the first tick);
+3. the law (`law_tick`: the scheme's master or slave tick, by the node's role), with the slave's
+   hold cue (went safe now, or the first tick);
 4. the stop ramp's fade of the command, the count of limited commands;
 5. the publish block: the encoded message (messages/codec.py's layout) into `pub`;
 6. whether the row is recorded (every `decimate`-th tick, and the stop ramp's last) and, if
@@ -16,6 +17,12 @@ in an address table (runtime/table.py) for `node_step_at`, the same step called 
 with six arguments instead of some thirty arrays, each of which costs an unboxing per call;
 `node_views` rebuilds the arrays from that table inside compiled code (the shell's step and
 the lock-step loop's spans), as views that own no memory and so cost no reference counts.
+
+The step is one source for every scheme, transformed per scheme: `MASTER_TICK` and
+`SLAVE_TICK` are bound to the scheme's two law kernels by `jit.specialize` (`for_scheme`), so a
+run compiles its own scheme's laws and no other, and each scheme's step caches on its own.
+Unbound, the step does not compile: a scheme without a law is refused when it is declared
+(schemes/registry.py), never run as zeros.
 """
 
 from __future__ import annotations
@@ -23,9 +30,8 @@ from __future__ import annotations
 import numpy as np
 
 from dualtele.blocks import Block, Field
-from dualtele.jit import kernel
+from dualtele.jit import kernel, specialize
 from dualtele.messages.codec import HEADER, MAGIC, SENDER_IDS, VERSION, kind_of
-from dualtele.nodes.laws import law_tick
 from dualtele.runtime.table import AddressTable, view1, view2, view3
 from dualtele.safety.divergence import row_beyond
 from dualtele.safety.state import GF, GI, guard_update
@@ -34,7 +40,7 @@ from dualtele.transport.channel import CI, links, poll
 NODE_INTS = Block("node ints", (                 # ni: a node's step counters and layout (int64)
     Field("k", 1, "ticks", "the ticks stepped"),
     Field("seq", 1, "-", "the sequence number of the last message published"),
-    Field("law", 1, "-", "the law's id (nodes/laws.py law_tick)"),
+    Field("role", 1, "-", "the node's role: MASTER_ROLE or SLAVE_ROLE (which of the scheme's laws it runs)"),
     Field("dec", 1, "ticks", "output.decimate: every dec-th tick is recorded"),
     Field("sat", 1, "-", "the row's column of the saturation flag"),
     Field("sent0", 1, "-", "the row's first column of the sent block"),
@@ -44,8 +50,19 @@ NODE_INTS = Block("node ints", (                 # ni: a node's step counters an
     Field("rej", 1, "-", "rejected messages the poll holds for the shell to name (0: no drain needed)"),
 ))
 NI = NODE_INTS.at
+MASTER_ROLE, SLAVE_ROLE = 0, 1
 NOT_RECORDED = -3
 POLL_AGAIN = -4          # the ring of rejected messages is full: name them, then step again (same t_ns)
+MASTER_TICK = SLAVE_TICK = None           # the scheme's law kernels, bound by `for_scheme`
+
+
+@kernel(inline=True)
+def law_tick(role, p, s, coef, tm, ix, obs, tr, row, t, g, safe, hold_now):
+    """The scheme's law of the node's role on its blocks (a master's law takes no hold cue)."""
+    if role == SLAVE_ROLE:
+        SLAVE_TICK(p, s, coef, tm, ix, obs, tr, row, t, g, safe, hold_now)
+    else:
+        MASTER_TICK(p, s, coef, tm, ix, obs, tr, row, t, g, safe)
 
 
 @kernel
@@ -68,7 +85,7 @@ def node_step(t_ns, ni, row, law, dev, ch, grd, pub, chk, lk):
     was = gi[GI.safe] > 0
     g = guard_update(gi, gf, ev, t_ns, arr, rel)
     safe = gi[GI.safe] > 0
-    law_tick(ni[NI.law], p, s, coef, tm, ix, obs, tr, row, t_ns * 1e-9, g, safe, (safe and not was) or ni[NI.k] == 0)
+    law_tick(ni[NI.role], p, s, coef, tm, ix, obs, tr, row, t_ns * 1e-9, g, safe, (safe and not was) or ni[NI.k] == 0)
     c0, nc = ni[NI.cmd0], ni[NI.ncmd]
     fade = gf[GF.fade]
     if fade < 1.0:
@@ -126,6 +143,18 @@ def node_step_at(t_ns, obs, tr, lq, lb, tab):
     return node_step(t_ns, ni, row, law, (obs, tr), ch, grd, pub, chk, lk)
 
 
+def law_bindings(scheme: str) -> dict:
+    """The globals `for_scheme` binds: the scheme's master and slave tick kernels."""
+    from dualtele.schemes import registry
+    s = registry.get(scheme)
+    return {"MASTER_TICK": s.master.tick, "SLAVE_TICK": s.slave.tick}
+
+
+def for_scheme(kern, scheme: str):
+    """`kern` (node_step_at, the lock-step loop's run_ticks, ...) with the scheme's laws bound."""
+    return specialize(kern, **law_bindings(scheme))
+
+
 class NodeArrays:
     """A node's arrays for `node_step`, shared with its objects (the node's P, S, T, the
     device's readings, the inbox's and the guard's arrays): `step(t_ns, obs, tr)` is the call."""
@@ -134,8 +163,10 @@ class NodeArrays:
         lay = core.layout
         cmd = core.cmd
         self.ni = NODE_INTS.zeros(dtype=np.int64)
-        self.ni[NI.law], self.ni[NI.dec], self.ni[NI.sat] = core.law_id, cfg.output.decimate, \
-            lay["saturated"]
+        self.ni[NI.role] = SLAVE_ROLE if core.law.role == "slave" else MASTER_ROLE
+        self.ni[NI.dec], self.ni[NI.sat] = cfg.output.decimate, lay["saturated"]
+        self.scheme = cfg.scheme
+        self.step_at = for_scheme(node_step_at, cfg.scheme)
         self.ni[NI.sent0], self.ni[NI.nsent] = lay.sent.start, lay.sent.stop - lay.sent.start
         self.ni[NI.cmd0], self.ni[NI.ncmd] = cmd.start, cmd.stop - cmd.start
         self.row = row
@@ -162,7 +193,7 @@ class NodeArrays:
         while True:
             with self.inbox.lock:                   # (a delivery may grow the line: read lq, lb inside)
                 a = self.inbox.arrays
-                v = node_step_at(t_ns, obs, tr, a.lq, a.lb, self.table.tab)
+                v = self.step_at(t_ns, obs, tr, a.lq, a.lb, self.table.tab)
             if v != POLL_AGAIN:
                 return v
             self.inbox.drain()

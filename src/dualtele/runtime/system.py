@@ -25,7 +25,7 @@ from dualtele.blocks import Block, Field
 from dualtele.devices.plant import plant_advance
 from dualtele.jit import kernel
 from dualtele.runtime.policy import SPAN_END, stop_check  # noqa: F401
-from dualtele.runtime.step import node_views, NI, NOT_RECORDED, POLL_AGAIN, node_step
+from dualtele.runtime.step import node_views, NI, NOT_RECORDED, POLL_AGAIN, for_scheme, node_step
 from dualtele.safety.state import GI, N_EV
 from dualtele.transport.channel import CI, offer
 
@@ -164,12 +164,13 @@ class System:
         self.out = SPAN_OUT.zeros(dtype=np.int64)
         self.nrec = np.zeros(3, np.int64)
         self.rec = tuple(np.zeros((span, len(lp.row))) for lp in self.loops)
+        self.run_ticks = for_scheme(run_ticks, self.loops[0].arrays.scheme)    # the scheme's laws bound in
         self.warm_up()
 
     def warm_up(self) -> None:
         """Load (or compile) the compiled loop now: a span of no ticks."""
         devs, noise, _ = self._devices(0, 0)
-        run_ticks(0, 0, self.ts_ns, self._nodes(), devs, self.route, self.rec, self.nrec, noise, self.out)
+        self.run_ticks(0, 0, self.ts_ns, self._nodes(), devs, self.route, self.rec, self.nrec, noise, self.out)
 
     def _nodes(self) -> tuple:
         """Each node's address table (its arrays, fixed for the run) and delay line (which
@@ -205,7 +206,7 @@ class System:
         k1 = min(k1, k0 + self.max_span)
         devs, noise, k1 = self._devices(k0, k1)
         self.nrec[:] = 0
-        run_ticks(k0, k1, self.ts_ns, self._nodes(), devs, self.route, self.rec, self.nrec, noise, self.out)
+        self.run_ticks(k0, k1, self.ts_ns, self._nodes(), devs, self.route, self.rec, self.nrec, noise, self.out)
         k, why, node, code = (int(self.out[i]) for i in (RO.next, RO.exit, RO.node, RO.code))
         with self._sigint:           # a Ctrl-C now waits until every node has its span (raise_deferred)
             for lp in self.loops:

@@ -1,5 +1,6 @@
-"""The direct scheme's laws (control/baseline.py): the masters render r_i, the slave's PD
-tracks the alpha-weighted received master positions and velocities."""
+"""The direct scheme: force reflection without compensation. The masters render r_i (the
+received forces, eqs. 10-11) as they are; the slave's PD (control/baseline.py) tracks the
+alpha-weighted received master positions and velocities. Its parameters: `schemes.slave_pd`."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from dualtele.jit import kernel
 from dualtele.nodes.baseline import PD_SLAVE_INDEX, PD_SLAVE_PARAMS, PDP, master_end, pack_pd, reference, slave_end
 from dualtele.nodes.common import (MASTER_INDEX, MASTER_PARAMS, MASTER_STATE, SLAVE_STATE, Law, desired_hand_force,
                                    node_begin, slave_begin)
+from dualtele.schemes import _baseline
+from dualtele.schemes.registry import Scheme
 
 
 @kernel
@@ -28,6 +31,12 @@ def direct_slave_tick(p, s, coef, tm, ix, obs, tr, row, t, g, safe, hold_now):
     slave_end(p, s, tm, ix, obs, tr, row, t, g, safe, xr0, xr1, fs0, fs1, fu0, fu1)
 
 
-MASTER = Law("direct_master", "master", direct_master_tick, MASTER_PARAMS, MASTER_STATE, MASTER_INDEX)
-SLAVE = Law("direct_slave", "slave", direct_slave_tick, PD_SLAVE_PARAMS, SLAVE_STATE, PD_SLAVE_INDEX,
-            lambda cfg, node: pack_pd(cfg))
+SCHEME = Scheme(
+    name="direct", wire=1, colour="tab:red",
+    doc="force reflection without compensation (the masters render the received forces)",
+    signals=_baseline.signals(),
+    master=Law("direct_master", "master", direct_master_tick, MASTER_PARAMS, MASTER_STATE, MASTER_INDEX),
+    slave=Law("direct_slave", "slave", direct_slave_tick, PD_SLAVE_PARAMS, SLAVE_STATE, PD_SLAVE_INDEX,
+              lambda cfg, node: pack_pd(cfg)),
+    panel=_baseline.PANEL, config=_baseline.CONFIG,
+)
