@@ -86,7 +86,7 @@ class RunWriter:
             from dualtele.io.figures import write_figures
             scheme = "" if self.cfg.scheme == "paper" else f" ({self.cfg.scheme} scheme)"
             write_figures(data, self.out / "figures", f"{self.cfg.name}{scheme}: alpha = {self.cfg.alpha}, "
-                          f"d = ({self.cfg.delays.d1}, {self.cfg.delays.d2}, {self.cfg.delays.d3}) s")
+                          f"d = ({self.cfg.delays.d1}, {self.cfg.delays.d2}, {self.cfg.delays.d3}) s", self.cfg.scheme)
             from dualtele.io.channel_figure import write_network_figure
             write_network_figure(metrics.get("channels", {}), self.out / "figures" / "network.png",
                                  f"{self.cfg.name}: channel delays (lock-step)", self.cfg.timing.Ts)

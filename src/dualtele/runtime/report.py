@@ -37,9 +37,16 @@ def _read_plain_config(out: Path) -> dict:
         raise OutputError(f"{p}: {e}") from None
 
 
-# the columns the metrics and the figures use (a long run's files are read only in part)
+# the columns the metrics use (a long run's files are read only in part)
 _SIGNALS = {"t", "saturated", "S", "x_sd", "F_h_hat", "F_e_hat"} | {c for _, a, d in OBJECTIVES.values() for c in (a, d)}
 REPORT_COLUMNS = {f"{s}{sfx}" for s in _SIGNALS for sfx in ("", "_x", "_y")}
+
+
+def report_columns(node: str, scheme: str) -> set[str]:
+    """The columns of `node`'s CSV the report reads: the metrics' and the figures' under
+    `scheme` (a baseline's figure plots its tracking error e, which the metrics never read)."""
+    from dualtele.io.panels import figure_columns
+    return REPORT_COLUMNS | figure_columns(scheme)[node]
 
 
 def _plain_hash(cfg: dict) -> str:
@@ -64,11 +71,11 @@ def report(out: Path) -> dict:
     if len({s["experiment_hash"] for s in stats.values()}) > 1:
         which = ", ".join(f"{n}: {s['experiment_hash']}" for n, s in stats.items())
         raise OutputError(f"{out}: the three nodes ran different configs ({which})")
-    data = {n: read_timeseries(out / f"{n}.csv", columns=REPORT_COLUMNS) for n in NODES}
+    scheme = cfg.get("scheme", "paper")
+    data = {n: read_timeseries(out / f"{n}.csv", columns=report_columns(n, scheme)) for n in NODES}
     empty = [f"{n}.csv" for n in NODES if not len(data[n]["t"])]
     if empty:
         raise OutputError(f"{out}: {', '.join(empty)} holds no rows: nothing to report")
-    scheme = cfg.get("scheme", "paper")
     _write(out / "columns.json", {n: stats[n]["columns"] if n in stats else Columns.of(n, scheme).schema() for n in NODES})
     diverged = next((stats[n]["diverged"] for n in stats if stats[n].get("diverged")), None)
     warmup = float(cfg.get("limits", {}).get("warmup", 1.0))
@@ -109,8 +116,9 @@ def report(out: Path) -> dict:
         from dualtele.io.figures import write_figures
         d = cfg.get("delays", {})
         try:
-            write_figures(data, out / "figures", f"{cfg.get('name', 'experiment')}: alpha = {cfg.get('alpha')}, "
-                          f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s")
+            named = "" if scheme == "paper" else f" ({scheme} scheme)"
+            write_figures(data, out / "figures", f"{cfg.get('name', 'experiment')}{named}: alpha = {cfg.get('alpha')}, "
+                          f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s", scheme)
             from dualtele.io.channel_figure import write_network_figure
             write_network_figure(metrics["channels"], out / "figures" / "network.png",
                                  f"{cfg.get('name', 'experiment')}: channel delays (three processes)",
