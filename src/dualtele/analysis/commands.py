@@ -35,10 +35,10 @@ def _json(obj) -> str:
 def passivity(config: Path, overrides, w_min, w_max, plot_path, no_plot, as_json) -> None:
     """Is the 3-port network passive? Min eigenvalue of the Hermitian part of H(jw) (eqs. 26-35)."""
     from dualtele.analysis import passivity as P
-    from dualtele.analysis.hybrid import params_from_config
+    from dualtele.analysis.models import require_model
 
     cfg = load(config, overrides)
-    p = params_from_config(cfg)
+    p = require_model(cfg.scheme, "passivity").params(cfg)
     w_min = P.DEFAULT_W_MIN if w_min is None else w_min
     w_max = math.pi / p.Ts if w_max is None else w_max
     if not (math.isfinite(w_min) and math.isfinite(w_max) and 0 < w_min < w_max):
@@ -91,10 +91,15 @@ def stability(config: Path, overrides, sampled, simulate, collocation, solver, a
     """Is the closed loop (law + hands + environment) stable? Characteristic roots, optionally of
     the sampled loop as it runs, and the simulated free response."""
     from dualtele.analysis import stability as S
-    from dualtele.analysis.hybrid import params_from_config
+    from dualtele.analysis.models import linear_model, require_model
 
     cfg = load(config, overrides)
-    res = S.analyse(params_from_config(cfg), N=collocation)
+    if linear_model(cfg.scheme) is None:
+        if sampled or not simulate:
+            require_model(cfg.scheme, "stability", "--simulate alone judges its free response, a simulation of any scheme")
+        _free_response_only(config, cfg, as_json)
+        return
+    res = S.analyse(require_model(cfg.scheme, "stability").params(cfg), N=collocation)
     d = res.to_dict()
     d["config"] = str(config)
     sa = fr = None
@@ -121,6 +126,19 @@ def stability(config: Path, overrides, sampled, simulate, collocation, solver, a
             click.echo(f"  -> the continuous and sampled verdicts DIFFER; {BELIEVE}")
     if fr is not None:
         _print_free(fr, d["agrees"], "sampled" if sa is not None else "continuous")
+
+
+def _free_response_only(config, cfg, as_json: bool) -> None:
+    """`stability --simulate` of a scheme without a linear model: its free response alone."""
+    from dualtele.analysis.freeresponse import free_response
+    fr = free_response(cfg)
+    if as_json:
+        click.echo(_json({"config": str(config), "scheme": cfg.scheme, "linear_model": None, "free_response": fr,
+                          "agrees": None}))
+        return
+    click.echo(f"{config}: the {cfg.scheme} scheme declares no linear model: no characteristic roots, "
+               f"its simulated free response only (docs/stability.md)")
+    _print_free(fr, None, "")
 
 
 def _print_continuous(config, res) -> None:

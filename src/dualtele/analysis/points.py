@@ -20,6 +20,7 @@ from typing import Any
 
 from dualtele.analysis.freeresponse import FreeResponse
 from dualtele.analysis.grid import Axis, format_value
+from dualtele.analysis.models import linear_model
 from dualtele.config import build_config, set_dotted
 from dualtele.io.metrics import OBJECTIVES
 from dualtele.runtime.lockstep import run as run_lockstep
@@ -116,12 +117,12 @@ class PointJob:
 
 
 def analytic_columns(cfg) -> dict:
-    if cfg.scheme != "paper":       # the analyses model the paper's law: a baseline scheme's point has none
+    model = linear_model(cfg.scheme)
+    if model is None:               # the analyses model the paper's law: a baseline scheme's point has none
         return dict.fromkeys(ANALYTIC_COLUMNS)
     from dualtele.analysis import passivity, stability
-    from dualtele.analysis.hybrid import params_from_config
     from dualtele.analysis.sampled_spectrum import analyse_sampled
-    p = params_from_config(cfg)
+    p = model.params(cfg)
     st = stability.analyse(p)
     sa = analyse_sampled(cfg, n_modes=2)
     pa = passivity.analyse(p)
