@@ -15,19 +15,34 @@ from dualtele.io.metrics import OBJECTIVES  # noqa: E402
 from dualtele.topology import signal, symbol, tex  # noqa: E402
 
 SCHEME_COLOURS = {"paper": "tab:blue", "direct": "tab:red", "wave": "tab:green", "tdpa": "tab:purple"}
+PALETTE = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive",
+                                     "cyan"))          # matplotlib's tab10, a qualitative palette
+
+
+def scheme_colours(schemes) -> dict[str, str]:
+    """A distinct colour per scheme: the known schemes keep theirs (SCHEME_COLOURS); the others,
+    in the order of their names, take the palette's colours that no known scheme has, in the
+    palette's order (then tab20's lighter shades, then again from the start)."""
+    free = [c for c in PALETTE if c not in SCHEME_COLOURS.values()]
+    free += list(plt.get_cmap("tab20").colors[1::2])
+    out = {s: SCHEME_COLOURS[s] for s in schemes if s in SCHEME_COLOURS}
+    for i, s in enumerate(sorted(set(schemes) - set(out))):
+        out[s] = free[i % len(free)]
+    return out
 
 
 def objective_figures(entries: list[dict], out: Path, title: str) -> list[Path]:
     """`<objective>.png` per objective: per axis the actual (solid) and desired (dashed) signal
     of every scheme, and below them the error."""
     paths = []
+    colours = scheme_colours([e["scheme"] for e in entries])
     for name, (node, a, d) in OBJECTIVES.items():
         act, des, unit = tex(symbol(node, a)), tex(symbol(node, d)), signal(node, a).unit
         fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
         for i, e in enumerate(entries):
             if "series" not in e:
                 continue
-            s, col = e["series"][name], SCHEME_COLOURS.get(e["scheme"], "black")
+            s, col = e["series"][name], colours[e["scheme"]]
             z = 2 + len(entries) - i                      # the first scheme listed drawn on top
             for j, ax in enumerate("xy"):
                 axes[0, j].plot(s["t"], s[f"actual_{ax}"], color=col, lw=1.2, label=e["scheme"], zorder=z)
