@@ -275,6 +275,7 @@ def compare(config: Path, overrides, schemes, out, overwrite, workers, no_free_r
 
 def _narrow_table(summary: dict) -> str:
     """The few key columns of the comparison, aligned for a terminal (compare.md has them all)."""
+    from dualtele.io.compare_figures import free_response_cell, free_response_notes
     def g(v) -> str:
         return "-" if v is None else f"{v:.3g}"
     head = ("scheme", "free response (1/s)", "within limits", "NRMSE x_s", "NRMSE F_e", "peak F_e [N]")
@@ -284,13 +285,13 @@ def _narrow_table(summary: dict) -> str:
         if "error" in e:
             failed.append(f"{name}: failed: {e['error']}")
             continue
-        fr = e.get("free_response")
-        rate = "-" if not fr else fr["verdict"] + ("" if fr["growth_rate"] is None else f" ({fr['growth_rate']:+.3f})")
+        rate = free_response_cell(e.get("free_response"), short=True)
         rows.append((name, rate, "yes" if e["within_limits"] else "no", g(e["nrmse"]["x_s"]), g(e["nrmse"]["F_e"]),
                      g(e["peak_force_N"]["F_e"])))
     w = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(r)).rstrip() for r in [head, *rows]]
-    return "\n".join(lines + failed)
+    notes = [f"free response: {n}" for n in free_response_notes(list(summary["results"].values()))]
+    return "\n".join(lines + failed + notes)
 
 
 def register(cli) -> None:

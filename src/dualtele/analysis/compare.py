@@ -112,7 +112,8 @@ def run_scheme(task: SchemeTask) -> dict:
             fr.feed(run_lockstep(nxt, out_dir=None, progress=False))
         v = fr.result
         entry["free_response"] = {"verdict": v["verdict"], "growth_rate": v["growth_rate"],
-                                  "growth_lo": v["growth_lo"], "growth_hi": v["growth_hi"]}
+                                  "growth_lo": v["growth_lo"], "growth_hi": v["growth_hi"], "reason": v.get("reason"),
+                                  **({"note": v["note"]} if "note" in v else {})}
     entry["wall_s"] = round(time.perf_counter() - t0, 3)
     return entry
 

@@ -12,6 +12,12 @@ that ends early hides a slow divergence. So the verdict comes from a run of the 
 * sensor noise off (noise is an input that would keep exciting the loop and bury the decay of
   a stable one at its noise floor) and the environment's rest position at the slave's home, so
   that the home pose is the equilibrium the response returns to;
+* a replayed hand (``device.driver: replay``, docs/operators.md) replaced by the scripted
+  operator with the same hand (its M_h, B_h, K_h; B_h = K_h = 0 for ``what: force``): a
+  recording is an intent like the scripted one, and left in place it keeps driving its master
+  (the recorded motion, then its last force and position held), so the pulse never reaches
+  that master and the response settles off home at a constant size (a growth rate of zero,
+  undecided however long the run); the verdict says so in ``note``;
 * everything else, the law, observers, filters, delays, limits, as configured.
 
 The growth rate is the least-squares slope of the log of a windowed RMS of the whole state
@@ -52,6 +58,7 @@ SCALES = {"x": 1e-3, "xd": 1e-2, "F_h_hat": 0.1, "F_e_hat": 0.1, "S": 1e-2}   # 
 CONFIDENCE = 0.95
 DECAY_FLOOR = 1e-9
 MIN_WINDOWS = 8
+SETTLED = 0.01                          # an undecided fit whose windowed RMS changed less (log) settled off home
 
 
 def round_trip(cfg) -> float:
@@ -73,6 +80,11 @@ def run_lengths(cfg) -> tuple[float, float]:
     return t1 + max(16 * L, 12.0), t1 + max(64 * L, 80.0)
 
 
+def replayed_hands(cfg) -> tuple[str, ...]:
+    """The masters whose hand a recording drives (the free response replaces it)."""
+    return tuple(m for m in ("m1", "m2") if getattr(cfg, m).device.driver == "replay")
+
+
 def free_response_config(cfg, duration: float):
     """``cfg`` with the excitation instead of the operators' intents, no noise, ``duration`` s."""
     data = to_plain(cfg)
@@ -80,6 +92,10 @@ def free_response_config(cfg, duration: float):
     amp = EXCITATION["amplitude_N"]
     for m in ("m1", "m2"):
         op = data[m]["operator"]
+        if m in replayed_hands(cfg):          # the scripted hand at rest, as the replay's hand
+            if data[m]["device"]["replay"]["what"] == "force":
+                op.update(B_h=0.0, K_h=0.0)   # a recorded force alone: a pure force source
+            data[m]["device"].update(driver="sim", replay=None)
         op["rest"] = {"x": {"kind": "constant", "value": 0.0}, "y": {"kind": "constant", "value": 0.0}}
         op["force"] = {ax: {"kind": "step", "t0": t0, "t1": t1, "before": 0.0, "after": amp * c}
                        for ax, c in zip("xy", EXCITATION[m])}
@@ -218,6 +234,10 @@ def judge(res, L: float, t_pulse_end: float) -> dict:
     elif fit["hi"] < 0:
         out["verdict"] = "stable"
         out["reason"] = "growth rate below zero at 95% confidence"
+    elif abs(fit["change"]) < SETTLED:
+        out["reason"] = (f"settled off home: its size changed by less than {100 * SETTLED:g}% over "
+                         f"{fit['to'] - fit['from']:.0f} s, neither growing nor decaying (an equilibrium away from "
+                         f"home, e.g. a position drift or a held input)")
     else:
         out["reason"] = "the rate's confidence interval contains zero"
     return out
@@ -249,6 +269,8 @@ class FreeResponse:
             self.T = min(self.T_max, max(self.t_end + 2 * (self.T - self.t_end), need))
             return
         out["runs_s"] = self.runs
+        if hands := replayed_hands(self.cfg):
+            out["note"] = f"{' and '.join(hands)}: replayed hand replaced by the scripted operator's (no recorded intent)"
         out["excitation"] = dict(EXCITATION, t0=pulse_times(self.cfg)[0])
         self.result = out
 

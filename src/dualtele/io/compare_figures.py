@@ -69,6 +69,24 @@ def _f(v, fmt: str = ".3g") -> str:
     return "-" if v is None else format(v, fmt)
 
 
+def free_response_cell(fr: dict | None, short: bool = False) -> str:
+    """The free-response verdict with its growth rate [1/s], or, where a rate says nothing (an
+    undecided response, or one decided without a fit), why in words (`short`: the reason's
+    first clause, for a terminal)."""
+    if not fr:
+        return "-"
+    if fr["verdict"] == "undecided" or fr["growth_rate"] is None:
+        why = fr.get("reason") or "no rate fitted"
+        return f"{fr['verdict']}: {why.split(':')[0] if short else why}"
+    return f"{fr['verdict']} ({fr['growth_rate']:+.3f})"
+
+
+def free_response_notes(entries: list[dict]) -> list[str]:
+    """What the free responses changed of the config (a replayed hand), each said once."""
+    notes = [(e.get("free_response") or {}).get("note") for e in entries]
+    return list(dict.fromkeys(n for n in notes if n))
+
+
 def table_markdown(entries: list[dict]) -> str:
     """One row per scheme: within limits, the free-response verdict (growth rate, 1/s), NRMSE
     of the six objectives, peak forces, the hands' and the environment's work, TDPA's
@@ -80,8 +98,7 @@ def table_markdown(entries: list[dict]) -> str:
         if "error" in e:
             rows.append(f"| {e['scheme']} | failed: {e['error']} |" + " |" * (head.count("|") - 3))
             continue
-        fr = e.get("free_response")
-        verdict = f"{fr['verdict']} ({_f(fr['growth_rate'], '+.3f')})" if fr else "-"
+        verdict = free_response_cell(e.get("free_response"))
         pk = e["peak_force_N"]
         en = e["energy_J"]
         diss = sum(e["dissipated_J"].values()) if "dissipated_J" in e else None
@@ -90,4 +107,5 @@ def table_markdown(entries: list[dict]) -> str:
                     + " | ".join(_f(e["nrmse"][o]) for o in OBJECTIVES)
                     + f" | {_f(pk['F_h1'])} / {_f(pk['F_h2'])} / {_f(pk['F_e'])} | {_f(en['hand_m1'] + en['hand_m2'])}"
                     f" | {_f(en['environment'])} | {_f(diss)} | {_f(bal)} |")
+    rows += [f"\nFree response: {n}." for n in free_response_notes(entries)]
     return "\n".join(rows)
