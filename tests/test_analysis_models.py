@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from dualtele.analysis.models import linear_model, require_model
-from dualtele.cli import UserError, cli
+from dualtele.analysis.models import NoLinearModel, linear_model, require_model
+from dualtele.cli import cli
 from dualtele.topology import SCHEMES
 
 SMOKE = Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml"
@@ -59,7 +59,7 @@ def test_one_place_says_which_schemes_are_modelled():
     assert linear_model("paper") is not None and linear_model("paper").scheme == "paper"
     assert all(linear_model(s) is None for s in BASELINES)
     assert require_model("paper", "x") is linear_model("paper")
-    with pytest.raises(UserError, match="x: the wave scheme declares no linear model"):
+    with pytest.raises(NoLinearModel, match="x: the wave scheme declares no linear model"):
         require_model("wave", "x")
 
 

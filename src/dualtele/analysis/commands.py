@@ -23,6 +23,15 @@ def _json(obj) -> str:
     return json.dumps(fix(obj), indent=1)
 
 
+def _require_model(scheme: str, command: str, instead: str = ""):
+    """analysis/models.py's require_model, its refusal as the command's user error."""
+    from dualtele.analysis.models import NoLinearModel, require_model
+    try:
+        return require_model(scheme, command, instead)
+    except NoLinearModel as e:
+        raise UserError(str(e)) from None
+
+
 @click.command()
 @config_argument
 @click.option("--w-min", type=float, default=None, help="lowest frequency [rad/s] (default 1e-3)")
@@ -35,10 +44,9 @@ def _json(obj) -> str:
 def passivity(config: Path, overrides, w_min, w_max, plot_path, no_plot, as_json) -> None:
     """Is the 3-port network passive? Min eigenvalue of the Hermitian part of H(jw) (eqs. 26-35)."""
     from dualtele.analysis import passivity as P
-    from dualtele.analysis.models import require_model
 
     cfg = load(config, overrides)
-    p = require_model(cfg.scheme, "passivity").params(cfg)
+    p = _require_model(cfg.scheme, "passivity").params(cfg)
     w_min = P.DEFAULT_W_MIN if w_min is None else w_min
     w_max = math.pi / p.Ts if w_max is None else w_max
     if not (math.isfinite(w_min) and math.isfinite(w_max) and 0 < w_min < w_max):
@@ -91,15 +99,15 @@ def stability(config: Path, overrides, sampled, simulate, collocation, solver, a
     """Is the closed loop (law + hands + environment) stable? Characteristic roots, optionally of
     the sampled loop as it runs, and the simulated free response."""
     from dualtele.analysis import stability as S
-    from dualtele.analysis.models import linear_model, require_model
+    from dualtele.analysis.models import linear_model
 
     cfg = load(config, overrides)
     if linear_model(cfg.scheme) is None:
         if sampled or not simulate:
-            require_model(cfg.scheme, "stability", "--simulate alone judges its free response, a simulation of any scheme")
+            _require_model(cfg.scheme, "stability", "--simulate alone judges its free response, a simulation of any scheme")
         _free_response_only(config, cfg, as_json)
         return
-    res = S.analyse(require_model(cfg.scheme, "stability").params(cfg), N=collocation)
+    res = S.analyse(_require_model(cfg.scheme, "stability").params(cfg), N=collocation)
     d = res.to_dict()
     d["config"] = str(config)
     sa = fr = None

@@ -33,12 +33,15 @@ def linear_model(scheme: str) -> LinearModel | None:
     return _PAPER if scheme == "paper" else None
 
 
+class NoLinearModel(ValueError):
+    """A linear analysis asked of a scheme it does not model (the commands: exit status 2)."""
+
+
 def require_model(scheme: str, command: str, instead: str = "") -> LinearModel:
-    """`scheme`'s linear model, or the user error of `command` (exit status 2, one message)
-    naming the scheme; `instead`: what the command can do for it (appended)."""
+    """`scheme`'s linear model, or NoLinearModel, the one message of `command` naming the
+    scheme; `instead`: what the command can do for it (appended)."""
     model = linear_model(scheme)
     if model is None:
-        from dualtele.cli import UserError
-        raise UserError(f"{command}: the {scheme} scheme declares no linear model; the analysis models only the "
+        raise NoLinearModel(f"{command}: the {scheme} scheme declares no linear model; the analysis models only the "
                         f"paper's scheme ({_PAPER.doc}){'; ' + instead if instead else ''}")
     return model
