@@ -43,5 +43,5 @@ def require_model(scheme: str, command: str, instead: str = "") -> LinearModel:
     model = linear_model(scheme)
     if model is None:
         raise NoLinearModel(f"{command}: the {scheme} scheme declares no linear model; the analysis models only the "
-                        f"paper's scheme ({_PAPER.doc}){'; ' + instead if instead else ''}")
+                            f"paper's scheme ({_PAPER.doc}){'; ' + instead if instead else ''}")
     return model
