@@ -23,6 +23,15 @@ def _json(obj) -> str:
     return json.dumps(fix(obj), indent=1)
 
 
+def _require_model(scheme: str, command: str, instead: str = ""):
+    """analysis/models.py's require_model, its refusal as the command's user error."""
+    from dualtele.analysis.models import NoLinearModel, require_model
+    try:
+        return require_model(scheme, command, instead)
+    except NoLinearModel as e:
+        raise UserError(str(e)) from None
+
+
 @click.command()
 @config_argument
 @click.option("--w-min", type=float, default=None, help="lowest frequency [rad/s] (default 1e-3)")
@@ -35,10 +44,9 @@ def _json(obj) -> str:
 def passivity(config: Path, overrides, w_min, w_max, plot_path, no_plot, as_json) -> None:
     """Is the 3-port network passive? Min eigenvalue of the Hermitian part of H(jw) (eqs. 26-35)."""
     from dualtele.analysis import passivity as P
-    from dualtele.analysis.hybrid import params_from_config
 
     cfg = load(config, overrides)
-    p = params_from_config(cfg)
+    p = _require_model(cfg.scheme, "passivity").params(cfg)
     w_min = P.DEFAULT_W_MIN if w_min is None else w_min
     w_max = math.pi / p.Ts if w_max is None else w_max
     if not (math.isfinite(w_min) and math.isfinite(w_max) and 0 < w_min < w_max):
@@ -91,10 +99,15 @@ def stability(config: Path, overrides, sampled, simulate, collocation, solver, a
     """Is the closed loop (law + hands + environment) stable? Characteristic roots, optionally of
     the sampled loop as it runs, and the simulated free response."""
     from dualtele.analysis import stability as S
-    from dualtele.analysis.hybrid import params_from_config
+    from dualtele.analysis.models import linear_model
 
     cfg = load(config, overrides)
-    res = S.analyse(params_from_config(cfg), N=collocation)
+    if linear_model(cfg.scheme) is None:
+        if sampled or not simulate:
+            _require_model(cfg.scheme, "stability", "--simulate alone judges its free response, a simulation of any scheme")
+        _free_response_only(config, cfg, as_json)
+        return
+    res = S.analyse(_require_model(cfg.scheme, "stability").params(cfg), N=collocation)
     d = res.to_dict()
     d["config"] = str(config)
     sa = fr = None
@@ -121,6 +134,19 @@ def stability(config: Path, overrides, sampled, simulate, collocation, solver, a
             click.echo(f"  -> the continuous and sampled verdicts DIFFER; {BELIEVE}")
     if fr is not None:
         _print_free(fr, d["agrees"], "sampled" if sa is not None else "continuous")
+
+
+def _free_response_only(config, cfg, as_json: bool) -> None:
+    """`stability --simulate` of a scheme without a linear model: its free response alone."""
+    from dualtele.analysis.freeresponse import free_response
+    fr = free_response(cfg)
+    if as_json:
+        click.echo(_json({"config": str(config), "scheme": cfg.scheme, "linear_model": None, "free_response": fr,
+                          "agrees": None}))
+        return
+    click.echo(f"{config}: the {cfg.scheme} scheme declares no linear model: no characteristic roots, "
+               f"its simulated free response only (docs/stability.md)")
+    _print_free(fr, None, "")
 
 
 def _print_continuous(config, res) -> None:
@@ -257,6 +283,7 @@ def compare(config: Path, overrides, schemes, out, overwrite, workers, no_free_r
 
 def _narrow_table(summary: dict) -> str:
     """The few key columns of the comparison, aligned for a terminal (compare.md has them all)."""
+    from dualtele.io.compare_figures import free_response_cell, free_response_notes
     def g(v) -> str:
         return "-" if v is None else f"{v:.3g}"
     head = ("scheme", "free response (1/s)", "within limits", "NRMSE x_s", "NRMSE F_e", "peak F_e [N]")
@@ -266,13 +293,13 @@ def _narrow_table(summary: dict) -> str:
         if "error" in e:
             failed.append(f"{name}: failed: {e['error']}")
             continue
-        fr = e.get("free_response")
-        rate = "-" if not fr else fr["verdict"] + ("" if fr["growth_rate"] is None else f" ({fr['growth_rate']:+.3f})")
+        rate = free_response_cell(e.get("free_response"), short=True)
         rows.append((name, rate, "yes" if e["within_limits"] else "no", g(e["nrmse"]["x_s"]), g(e["nrmse"]["F_e"]),
                      g(e["peak_force_N"]["F_e"])))
     w = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(r)).rstrip() for r in [head, *rows]]
-    return "\n".join(lines + failed)
+    notes = [f"free response: {n}" for n in free_response_notes(list(summary["results"].values()))]
+    return "\n".join(lines + failed + notes)
 
 
 def register(cli) -> None:

@@ -15,19 +15,34 @@ from dualtele.io.metrics import OBJECTIVES  # noqa: E402
 from dualtele.topology import signal, symbol, tex  # noqa: E402
 
 SCHEME_COLOURS = {"paper": "tab:blue", "direct": "tab:red", "wave": "tab:green", "tdpa": "tab:purple"}
+PALETTE = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive",
+                                     "cyan"))          # matplotlib's tab10, a qualitative palette
+
+
+def scheme_colours(schemes) -> dict[str, str]:
+    """A distinct colour per scheme: the known schemes keep theirs (SCHEME_COLOURS); the others,
+    in the order of their names, take the palette's colours that no known scheme has, in the
+    palette's order (then tab20's lighter shades, then again from the start)."""
+    free = [c for c in PALETTE if c not in SCHEME_COLOURS.values()]
+    free += list(plt.get_cmap("tab20").colors[1::2])
+    out = {s: SCHEME_COLOURS[s] for s in schemes if s in SCHEME_COLOURS}
+    for i, s in enumerate(sorted(set(schemes) - set(out))):
+        out[s] = free[i % len(free)]
+    return out
 
 
 def objective_figures(entries: list[dict], out: Path, title: str) -> list[Path]:
     """`<objective>.png` per objective: per axis the actual (solid) and desired (dashed) signal
     of every scheme, and below them the error."""
     paths = []
+    colours = scheme_colours([e["scheme"] for e in entries])
     for name, (node, a, d) in OBJECTIVES.items():
         act, des, unit = tex(symbol(node, a)), tex(symbol(node, d)), signal(node, a).unit
         fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
         for i, e in enumerate(entries):
             if "series" not in e:
                 continue
-            s, col = e["series"][name], SCHEME_COLOURS.get(e["scheme"], "black")
+            s, col = e["series"][name], colours[e["scheme"]]
             z = 2 + len(entries) - i                      # the first scheme listed drawn on top
             for j, ax in enumerate("xy"):
                 axes[0, j].plot(s["t"], s[f"actual_{ax}"], color=col, lw=1.2, label=e["scheme"], zorder=z)
@@ -54,6 +69,24 @@ def _f(v, fmt: str = ".3g") -> str:
     return "-" if v is None else format(v, fmt)
 
 
+def free_response_cell(fr: dict | None, short: bool = False) -> str:
+    """The free-response verdict with its growth rate [1/s], or, where a rate says nothing (an
+    undecided response, or one decided without a fit), why in words (`short`: the reason's
+    first clause, for a terminal)."""
+    if not fr:
+        return "-"
+    if fr["verdict"] == "undecided" or fr["growth_rate"] is None:
+        why = fr.get("reason") or "no rate fitted"
+        return f"{fr['verdict']}: {why.split(':')[0] if short else why}"
+    return f"{fr['verdict']} ({fr['growth_rate']:+.3f})"
+
+
+def free_response_notes(entries: list[dict]) -> list[str]:
+    """What the free responses changed of the config (a replayed hand), each said once."""
+    notes = [(e.get("free_response") or {}).get("note") for e in entries]
+    return list(dict.fromkeys(n for n in notes if n))
+
+
 def table_markdown(entries: list[dict]) -> str:
     """One row per scheme: within limits, the free-response verdict (growth rate, 1/s), NRMSE
     of the six objectives, peak forces, the hands' and the environment's work, TDPA's
@@ -65,8 +98,7 @@ def table_markdown(entries: list[dict]) -> str:
         if "error" in e:
             rows.append(f"| {e['scheme']} | failed: {e['error']} |" + " |" * (head.count("|") - 3))
             continue
-        fr = e.get("free_response")
-        verdict = f"{fr['verdict']} ({_f(fr['growth_rate'], '+.3f')})" if fr else "-"
+        verdict = free_response_cell(e.get("free_response"))
         pk = e["peak_force_N"]
         en = e["energy_J"]
         diss = sum(e["dissipated_J"].values()) if "dissipated_J" in e else None
@@ -75,4 +107,5 @@ def table_markdown(entries: list[dict]) -> str:
                     + " | ".join(_f(e["nrmse"][o]) for o in OBJECTIVES)
                     + f" | {_f(pk['F_h1'])} / {_f(pk['F_h2'])} / {_f(pk['F_e'])} | {_f(en['hand_m1'] + en['hand_m2'])}"
                     f" | {_f(en['environment'])} | {_f(diss)} | {_f(bal)} |")
+    rows += [f"\nFree response: {n}." for n in free_response_notes(entries)]
     return "\n".join(rows)
