@@ -48,13 +48,13 @@ def figure(name: str, csv_path: Path, img: Path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from dualtele.io.compare_figures import SCHEME_COLOURS
+    from dualtele.io.compare_figures import scheme_colours
     rows = list(csv.DictReader(open(csv_path)))
     fig, axs = plt.subplots(3, 1, figsize=(7.5, 8.5), sharex=True, layout="constrained")
     for sc in SCHEMES.split(","):
         rs = sorted((r for r in rows if r["scheme"] == sc), key=lambda r: _f(r["d"]))
         d = [_f(r["d"]) for r in rs]
-        col = SCHEME_COLOURS[sc]
+        col = scheme_colours(SCHEMES.split(","))[sc]
         axs[0].plot(d, [-_f(r["growth_rate"]) for r in rs], "-", color=col, lw=1.2, label=sc)
         for r in rs:
             v = r["verdict"]

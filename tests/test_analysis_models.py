@@ -13,7 +13,9 @@ from click.testing import CliRunner
 
 from dualtele.analysis.models import NoLinearModel, linear_model, require_model
 from dualtele.cli import cli
-from dualtele.topology import SCHEMES
+from dualtele.schemes import registry
+
+SCHEMES = registry.builtin_names()
 
 SMOKE = Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml"
 BASELINES = [s for s in SCHEMES if s != "paper"]
@@ -56,7 +58,7 @@ def test_simulate_judges_a_baselines_free_response_and_says_it_has_no_linear_ana
 
 
 def test_one_place_says_which_schemes_are_modelled():
-    assert linear_model("paper") is not None and linear_model("paper").scheme == "paper"
+    assert linear_model("paper") is not None and linear_model("paper") is registry.get("paper").model
     assert all(linear_model(s) is None for s in BASELINES)
     assert require_model("paper", "x") is linear_model("paper")
     with pytest.raises(NoLinearModel, match="x: the wave scheme declares no linear model"):

@@ -15,7 +15,8 @@ import pytest
 
 from dualtele.analysis.freeresponse import free_response, judge
 from dualtele.config import load_config
-from dualtele.io.compare_figures import (SCHEME_COLOURS, free_response_cell, objective_figures, scheme_colours,
+from dualtele.schemes import registry
+from dualtele.io.compare_figures import (free_response_cell, objective_figures, scheme_colours,
                                          table_markdown)
 from dualtele.io.metrics import OBJECTIVES
 
@@ -25,9 +26,9 @@ from test_replay import DATA, replaying  # noqa: E402
 
 def test_every_scheme_gets_its_own_colour():
     got = scheme_colours(["zeta", "paper", "alpha", "wave", "omega"])
-    assert {s: got[s] for s in ("paper", "wave")} == {s: SCHEME_COLOURS[s] for s in ("paper", "wave")}
+    assert {s: got[s] for s in ("paper", "wave")} == {s: registry.get(s).colour for s in ("paper", "wave")}
     assert len(set(got.values())) == 5, got                             # distinct
-    assert not set(got[s] for s in ("alpha", "omega", "zeta")) & set(SCHEME_COLOURS.values())
+    assert not set(got[s] for s in ("alpha", "omega", "zeta")) & {registry.get(s).colour for s in registry.builtin_names()}
     assert scheme_colours(["omega", "alpha", "zeta"]) == {s: got[s] for s in ("omega", "alpha", "zeta")}   # any order
     assert all(matplotlib.colors.to_hex(c) != "#000000" for c in got.values())
     many = scheme_colours([f"s{i}" for i in range(12)])
@@ -50,7 +51,7 @@ def test_the_objective_figures_draw_an_unknown_scheme_in_colour(tmp_path, monkey
         return save(self, fname, *a, **kw)
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
     objective_figures([_entry("paper"), _entry("newscheme")], tmp_path, "t")
-    assert colours["paper"] == {matplotlib.colors.to_hex(SCHEME_COLOURS["paper"])}
+    assert colours["paper"] == {matplotlib.colors.to_hex(registry.get("paper").colour)}
     assert colours["newscheme"] == {matplotlib.colors.to_hex(scheme_colours(["newscheme"])["newscheme"])}
     assert "#000000" not in colours["newscheme"]
 

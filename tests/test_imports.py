@@ -20,12 +20,13 @@ PKG = "dualtele"
 # lowest first; a name is a subpackage or a top-level module of the package. A module may be
 # placed on its own (a dotted name): the most specific name that matches a module decides.
 LAYERS: list[tuple[str, ...]] = [
-    ("__init__", "topology", "blocks", "csvtable", "config", "jit", "units", "early"),   # declarations, the kernel cache, start-up
+    ("__init__", "topology", "blocks", "csvtable", "config", "jit", "units", "early",    # declarations, the kernel cache, start-up
+     "schemes.registry"),                                               # the schemes' lookup (imports no scheme)
     ("messages", "estimation", "control", "devices", "safety"),       # the per-tick cores
     ("network",),                                                     # the channel models and their statistics
     ("io",),                                                          # files: the recorder, metrics, figures
     ("transport",),                                                   # the delay shim, Zenoh
-    ("nodes",),
+    ("nodes", "schemes"),                                             # the laws and the schemes that declare them
     ("batch", "runtime"),                                             # the runners
     ("analysis", "viz", "runtime.report"),                            # what is made of the runs
     ("cli", "entry", "__main__", "runtime.commands", "analysis.commands", "viz.commands", "transport.commands",

@@ -22,7 +22,10 @@ from dualtele.config import load_config
 from dualtele.io.panels import figure_columns, third_panel
 from dualtele.io.timeseries import Columns
 from dualtele.runtime.lockstep import run
-from dualtele.topology import NODES, SCHEMES
+from dualtele.schemes import registry
+from dualtele.topology import NODES
+
+SCHEMES = registry.builtin_names()
 
 SMOKE = Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml"
 

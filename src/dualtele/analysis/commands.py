@@ -46,7 +46,7 @@ def passivity(config: Path, overrides, w_min, w_max, plot_path, no_plot, as_json
     from dualtele.analysis import passivity as P
 
     cfg = load(config, overrides)
-    p = _require_model(cfg.scheme, "passivity").params(cfg)
+    p = _require_model(cfg.scheme, "passivity").parameters(cfg)
     w_min = P.DEFAULT_W_MIN if w_min is None else w_min
     w_max = math.pi / p.Ts if w_max is None else w_max
     if not (math.isfinite(w_min) and math.isfinite(w_max) and 0 < w_min < w_max):
@@ -107,7 +107,7 @@ def stability(config: Path, overrides, sampled, simulate, collocation, solver, a
             _require_model(cfg.scheme, "stability", "--simulate alone judges its free response, a simulation of any scheme")
         _free_response_only(config, cfg, as_json)
         return
-    res = S.analyse(_require_model(cfg.scheme, "stability").params(cfg), N=collocation)
+    res = S.analyse(_require_model(cfg.scheme, "stability").parameters(cfg), N=collocation)
     d = res.to_dict()
     d["config"] = str(config)
     sa = fr = None

@@ -122,7 +122,7 @@ def analytic_columns(cfg) -> dict:
         return dict.fromkeys(ANALYTIC_COLUMNS)
     from dualtele.analysis import passivity, stability
     from dualtele.analysis.sampled_spectrum import analyse_sampled
-    p = model.params(cfg)
+    p = model.parameters(cfg)
     st = stability.analyse(p)
     sa = analyse_sampled(cfg, n_modes=2)
     pa = passivity.analyse(p)

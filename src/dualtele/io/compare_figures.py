@@ -12,20 +12,21 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dualtele.io.metrics import OBJECTIVES  # noqa: E402
+from dualtele.schemes import registry  # noqa: E402
 from dualtele.topology import signal, symbol, tex  # noqa: E402
 
-SCHEME_COLOURS = {"paper": "tab:blue", "direct": "tab:red", "wave": "tab:green", "tdpa": "tab:purple"}
 PALETTE = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive",
                                      "cyan"))          # matplotlib's tab10, a qualitative palette
 
 
 def scheme_colours(schemes) -> dict[str, str]:
-    """A distinct colour per scheme: the known schemes keep theirs (SCHEME_COLOURS); the others,
-    in the order of their names, take the palette's colours that no known scheme has, in the
-    palette's order (then tab20's lighter shades, then again from the start)."""
-    free = [c for c in PALETTE if c not in SCHEME_COLOURS.values()]
+    """A distinct colour per scheme: a scheme that declares a colour keeps it (schemes/); the
+    others, in the order of their names, take the palette's colours that no declared one has,
+    in the palette's order (then tab20's lighter shades, then again from the start)."""
+    declared = {s.name: s.colour for s in registry.load_all() + registry.loaded() if s.colour}
+    free = [c for c in PALETTE if c not in declared.values()]
     free += list(plt.get_cmap("tab20").colors[1::2])
-    out = {s: SCHEME_COLOURS[s] for s in schemes if s in SCHEME_COLOURS}
+    out = {s: declared[s] for s in schemes if s in declared}
     for i, s in enumerate(sorted(set(schemes) - set(out))):
         out[s] = free[i % len(free)]
     return out

@@ -11,7 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from dualtele.io.panels import third_panel  # noqa: E402
+from dualtele.io.panels import third_panel, ylabel  # noqa: E402
 from dualtele.io.timeseries import AXES  # noqa: E402
 from dualtele.topology import symbol, tex  # noqa: E402
 
@@ -55,7 +55,7 @@ def write_figures(data: dict, out_dir: Path, title: str, scheme: str = "paper") 
         a.set_ylabel(f"force {ax_name} [N]")
         a = axes[2, j]
         a.plot(s["t"], s[f"{panel.signal}_{ax_name}"], color=COLOURS["S"], label=panel.label)
-        a.set_ylabel(panel.ylabel(ax_name, scheme))
+        a.set_ylabel(ylabel(panel, ax_name, scheme))
         a.set_xlabel("t [s]")
         for a in axes[:, j]:
             a.grid(alpha=0.3)

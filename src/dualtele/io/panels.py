@@ -2,36 +2,25 @@
 a report must read back for them (runtime/report.py reads a three-process run's CSVs only in
 part). Kept free of matplotlib so that the report can ask before it draws anything.
 
-The third row of `teleoperation.png` plots one signal of the slave's per scheme: the paper's
-sliding variable S (eq. 19), or a baseline's tracking error e = x_s - x_sd (docs/schemes.md).
-`third_panel` is the one place that decides it."""
+The third row of `teleoperation.png` plots the one signal of the slave's that the scheme's
+declaration names (`panel`): the paper's sliding variable S (eq. 19), a baseline's tracking
+error e = x_s - x_sd (docs/schemes.md)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from dualtele.schemes import registry
+from dualtele.schemes.registry import Panel
 from dualtele.topology import AXES, signal
 
 
-@dataclass(frozen=True)
-class Panel:
-    """One of the slave's signals, as a figure row plots it."""
-    signal: str                 # the slave's signal (topology.py), plotted per axis
-    label: str                  # legend, TeX
-    name: str                   # the y label's words, before the axis and the unit
-
-    def ylabel(self, axis: str, scheme: str = "paper") -> str:
-        return f"{self.name} {axis} [{signal('slave', self.signal, scheme).unit}]"
-
-
-_SLIDING = Panel("S", "$S$", "sliding variable S")
-_TRACKING = Panel("e", "$e = x_s - x_{sd}$", "tracking error e")
-
-
 def third_panel(scheme: str) -> Panel:
-    """The signal the third row of the run figure plots under `scheme`: S for the paper's
-    scheme, the tracking error e for a baseline (which has no S)."""
-    return _SLIDING if scheme == "paper" else _TRACKING
+    """The row the scheme declares (schemes/registry.py `Panel`): the paper's S, a baseline's e."""
+    return registry.get(scheme).panel
+
+
+def ylabel(panel: Panel, axis: str, scheme: str) -> str:
+    """The row's y label: its words, the axis and the signal's declared unit."""
+    return f"{panel.name} {axis} [{signal('slave', panel.signal, scheme).unit}]"
 
 
 # per node, the signals the first two rows plot (the same under every scheme)

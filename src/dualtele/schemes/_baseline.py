@@ -29,7 +29,7 @@ ROBOT_HAT = Signal("F_e_hat", 2, "N", "Kalman observer estimate of the environme
                    symbol="F_e_hat")
 X_REF = Signal("x_ref", 2, "m", "the position the slave's PD tracks")
 F_S = Signal("F_s", 2, "N", "the slave's PD force command (tau = J^T F_s + h)")
-PANEL = Panel("slave", "e", "tracking error e = x_s - x_sd [m]")
+PANEL = Panel("e", "$e = x_s - x_{sd}$", "tracking error e")
 CONFIG = {"slave_pd": SlavePD}
 M_ENDS = (("s", "the slave"), ("o", "the other master"))
 S_ENDS = (("m1", "master 1"), ("m2", "master 2"))

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dualtele.nodes.master import MASTER
 from dualtele.nodes.slave import SLAVE
-from dualtele.schemes.registry import Panel, Scheme
+from dualtele.schemes.registry import LinearModel, Panel, Scheme
 from dualtele.topology import (E, ED, ENGAGE, F_E, F_E_SENSOR, F_E_USED, F_ED, F_H, F_H_SENSOR, F_H_USED, SAFE, SAT_M,
                                SAT_S, T, TAU, X, X_DES, X_MEAS, X_SD, XD, XD_MEAS, Signal)
 
@@ -33,17 +33,11 @@ SLAVE_SIGNALS = (
 )
 
 
-def _linear_model(cfg):
-    """The analyses' model of this scheme: the config itself (analysis/hybrid.py and
-    analysis/stability.py read the paper's parameters from it)."""
-    return cfg
-
-
 SCHEME = Scheme(
     name="paper", wire=0, colour="tab:blue",
     doc="the sliding-mode impedance law, eqs. 10-22 (Shahbazi et al.)",
     signals={"master": MASTER_SIGNALS, "slave": SLAVE_SIGNALS},
     master=MASTER, slave=SLAVE,
-    panel=Panel("slave", "S", "sliding variable S [m/s]"),
-    model=_linear_model,
+    panel=Panel("S", "$S$", "sliding variable S"),
+    model=LinearModel("dualtele.analysis.hybrid:params_from_config", "docs/stability.md"),
 )

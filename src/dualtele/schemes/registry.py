@@ -42,10 +42,28 @@ class SchemeError(ValueError):
 
 @dataclass(frozen=True)
 class Panel:
-    """One panel of the report's figure: a node's 2-wide signal, its label and unit."""
-    node: str
+    """The scheme's own row of the run figure (io/figures.py): one of the slave's 2-wide
+    signals, its legend (TeX) and the y label's words (the unit comes from the signal)."""
     signal: str
     label: str
+    name: str
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A scheme's linearisation for `stability`, `stability --sampled`, `passivity` and a
+    sweep's analytic columns: `params(cfg)` -> the continuous loop's and the 3-port's
+    parameters (analysis/hybrid.py `Params`), a callable or a "module:function" reference (the
+    analyses sit above the schemes); `doc`: where it is derived."""
+    params: Callable | str
+    doc: str
+
+    def parameters(self, cfg):
+        fn = self.params
+        if isinstance(fn, str):
+            mod, _, name = fn.partition(":")
+            fn = getattr(importlib.import_module(mod), name)
+        return fn(cfg)
 
 
 @dataclass(frozen=True)
@@ -64,7 +82,7 @@ class Scheme:
     wire: int | None = None
     config: Mapping[str, type] = field(default_factory=dict)
     colour: str = ""
-    model: Callable | None = None
+    model: LinearModel | None = None
     source: str = ""
 
     @property
