@@ -26,7 +26,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("network",),                                                     # the channel models and their statistics
     ("io",),                                                          # files: the recorder, metrics, figures
     ("transport",),                                                   # the delay shim, Zenoh
-    ("nodes", "schemes"),                                             # the laws and the schemes that declare them
+    ("nodes", "schemes", "plugin"),                                   # the laws, the schemes that declare them
     ("batch", "runtime"),                                             # the runners
     ("analysis", "viz", "runtime.report"),                            # what is made of the runs
     ("cli", "entry", "__main__", "runtime.commands", "analysis.commands", "viz.commands", "transport.commands",

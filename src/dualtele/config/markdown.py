@@ -7,6 +7,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from dualtele.config.experiment import Experiment
+from dualtele.config.schemes import SchemeBlocks, declared_blocks
 
 def schema_markdown() -> str:
     """The field reference of docs/config.md, generated from the schema."""
@@ -19,6 +20,9 @@ def schema_markdown() -> str:
             ann = f.annotation
             key = f"{prefix}{name}"
             sub = _submodel(ann)
+            if sub is SchemeBlocks:              # each scheme's own blocks (schemes/, docs/extending.md)
+                subs.extend((m, f"{key}.{k}.") for k, m in _blocks(sub).items())
+                continue
             if sub is not None:
                 subs.append((sub, key + "."))
                 continue
@@ -38,14 +42,24 @@ def schema_markdown() -> str:
     return "\n".join(out) + "\n"
 
 
+def _blocks(model) -> dict:
+    """A model's sub-blocks by key: its fields' models, or every scheme's declared block."""
+    if model is SchemeBlocks:
+        return declared_blocks(None)
+    return {}
+
+
 def field_unit(key: str) -> str | None:
     """The unit the schema declares for the dotted `key` ("-" for a dimensionless one), or None
     where the key names no field with a unit (a block, an unknown key, a field inside a union)."""
     model: Any = Experiment
     parts = key.split(".")
     for p in parts[:-1]:
-        f = getattr(model, "model_fields", {}).get(p)
-        model = _submodel(f.annotation) if f is not None else None
+        if model is SchemeBlocks:
+            model = _blocks(model).get(p)
+        else:
+            f = getattr(model, "model_fields", {}).get(p)
+            model = _submodel(f.annotation) if f is not None else None
         if model is None:
             return None
     f = getattr(model, "model_fields", {}).get(parts[-1])
