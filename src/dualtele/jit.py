@@ -198,13 +198,15 @@ def _value_part(value, names: set, depth: int = 0) -> bytes:
 def closure_fingerprint(fn) -> str:
     """A hash of `fn`'s bytecode and constants and, for every global it reads (and every
     closure cell), of that value: for a function called from it, its own closure fingerprint,
-    transitively. Comments and line numbers do not count; computed once per function."""
+    transitively, and the qualified names (a cached kernel's environment is found again by its
+    module's name). Comments and line numbers do not count; computed once per function."""
     hit = _MEMO.get(id(fn))
     if hit is not None and hit[0] is fn:
         return hit[1]
     _MEMO[id(fn)] = (fn, "cycle")               # a recursive call path hashes as a marker
     parts, names = _code_parts(fn.__code__)
-    g = fn.__globals__
+    parts.append(f"{fn.__module__}.{fn.__qualname__}".encode())    # compiled code names its module (numba's
+    g = fn.__globals__                                               # environments): same code elsewhere differs
     for n in sorted(names):
         if n in g:
             parts.append(n.encode() + b"=" + _value_part(g[n], names))

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from dualtele.config.base import Q
 from dualtele.schemes import registry
+from dualtele.topology import NODES, ROLE, layout
 
 SCHEME_DOC = ("control scheme: a shipped one (paper: the sliding-mode impedance law, eqs. 10-22; direct: force "
               "reflection without compensation; wave: wave variables on every channel; tdpa: direct with "
@@ -33,11 +34,20 @@ def scheme_field():
 
 
 def resolve_scheme(ref: str, base_dir: Path | None) -> str:
-    """The reference the config keeps for `ref` (registry.resolve); ValueError naming it."""
+    """The reference the config keeps for `ref` (registry.resolve), its laws' index tables
+    checked against its signals; ValueError naming the scheme."""
     try:
-        return registry.resolve(ref, base_dir)
+        out = registry.resolve(ref, base_dir)
     except registry.SchemeError as e:
         raise ValueError(str(e)) from None
+    s = registry.get(out)
+    for node in NODES:
+        law = s.law(ROLE[node])
+        try:
+            law.index.build(layout(node, out), node)
+        except ValueError as e:
+            raise ValueError(f"scheme {s.name!r} ({s.source}): its {ROLE[node]} law {law.name!r}: {e}") from None
+    return out
 
 
 def declared_blocks(scheme: str | None) -> dict[str, type]:
@@ -52,14 +62,17 @@ def declared_blocks(scheme: str | None) -> dict[str, type]:
 
 def scheme_blocks(raw, scheme: str | None) -> SchemeBlocks:
     """`schemes:` as given (a mapping, or SchemeBlocks) -> every declared block validated, the
-    missing ones at their defaults."""
+    missing ones at their defaults (`scheme` None: the config's scheme was refused, so a block
+    only it would declare is not reported again)."""
     if isinstance(raw, SchemeBlocks):
         raw = {k: v for k, v in (raw.model_extra or {}).items()}
     if not isinstance(raw, dict):
         raise ValueError(f"schemes must be a mapping of blocks, got {type(raw).__name__}")
     models = declared_blocks(scheme)
     unknown = sorted(set(raw) - set(models))
-    if unknown:
+    if unknown and scheme is None:           # the scheme itself was refused: that is the one message
+        raw = {k: v for k, v in raw.items() if k in models}
+    elif unknown:
         raise ValueError(f"no scheme declares the block{'s' if len(unknown) > 1 else ''} "
                          f"{', '.join(map(repr, unknown))} (declared: {', '.join(sorted(models)) or 'none'})")
     out = {}

@@ -19,6 +19,7 @@ from dualtele.devices.interfaces import OBS, TRUTH
 from dualtele.devices.rr import rr_terms
 from dualtele.estimation.kalman import observer_update
 from dualtele.jit import kernel
+from dualtele.schemes import registry
 
 # --- the blocks both roles start with
 NODE_PARAMS = Block("node params", (
@@ -71,6 +72,8 @@ SLAVE_INDEX = IndexTable("slave index", own(
     Entry(f"{m}_{n}", f"rx_{m}_{s}") for m in ("m1", "m2") for n, s in (("x", "x_meas"), ("xd", "xd_meas"),
                                                                          ("F_h", "F_h_used"))))
 SP, SS, SI = SLAVE_PARAMS.at, SLAVE_STATE.at, SLAVE_INDEX.at
+registry.ROLE_BLOCKS.update(master=(MASTER_PARAMS, MASTER_STATE, MASTER_INDEX),
+                            slave=(SLAVE_PARAMS, SLAVE_STATE, SLAVE_INDEX))     # what every law's blocks extend
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import importlib.util
+import os
 import pkgutil
 import re
 import sys
@@ -95,6 +96,9 @@ class Scheme:
         return self.master if role == "master" else self.slave
 
 
+# role -> (params, state, index) every law of that role extends (nodes/common.py fills it):
+# the shared kernels around a law read those fields at their offsets
+ROLE_BLOCKS: dict[str, tuple] = {}
 _BY_REF: dict[str, Scheme] = {}      # a loaded scheme by every reference it was loaded by
 _BY_NAME: dict[str, Scheme] = {}
 
@@ -109,7 +113,17 @@ def _check(s: Scheme, where: str) -> Scheme:
     for role in ("master", "slave"):
         law = s.law(role)
         if law is None or getattr(law, "role", None) != role or not callable(getattr(law, "tick", None)):
-            raise bad(f"declares no {role} law (a nodes.common.Law with role {role!r} and a tick kernel)")
+            raise bad(f"declares no {role} law (a dualtele.plugin.Law with role {role!r} and a tick kernel)")
+        if not hasattr(law.tick, "py_func") and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0"):
+            raise bad(f"the {role} law {law.name!r}: its tick is not a @kernel (dualtele.plugin.kernel)")
+        for what, base in zip(("params", "state", "index"), ROLE_BLOCKS.get(role, ())):
+            mine = getattr(law, what)
+            have = getattr(mine, "fields", None) or getattr(mine, "entries", ())
+            want = getattr(base, "fields", None) or getattr(base, "entries", ())
+            if tuple(have[:len(want)]) != tuple(want):
+                raise bad(f"the {role} law {law.name!r}: its {what} block must extend the role's shared one "
+                          f"({base.title}: `{base.title.split()[0].upper()}_{what.upper()}.extend(...)`), whose "
+                          f"fields the shared kernels read at their offsets")
         names = [sig.name for sig in s.signals[role]]
         if not names or names[0] != "t":
             raise bad(f"the {role}'s first signal must be t (topology.T)")
@@ -123,6 +137,9 @@ def _check(s: Scheme, where: str) -> Scheme:
 
 def _register(s: Scheme, ref: str, where: str) -> Scheme:
     s = _check(s, where)
+    taken = {n: f"dualtele.schemes.{n}" for n in builtin_names()} | installed()
+    if s.name in taken and ref != s.name:
+        raise SchemeError(f"scheme {s.name!r} is declared twice: {taken[s.name]} and {where} (rename the latter)")
     if s.name in _BY_NAME and _BY_NAME[s.name].source != s.source:
         raise SchemeError(f"scheme {s.name!r} is declared twice: {_BY_NAME[s.name].source} and {where}")
     for other in _BY_NAME.values():
@@ -143,13 +160,27 @@ def _from_module(mod, where: str) -> Scheme:
     return s
 
 
+def _failed(where: str, e: Exception) -> SchemeError:
+    """A scheme module that raised on import: one message, the line of its own file."""
+    tb, line = e.__traceback__, ""
+    while tb is not None:
+        if tb.tb_frame.f_code.co_filename.endswith(".py") and "importlib" not in tb.tb_frame.f_code.co_filename:
+            line = f" ({tb.tb_frame.f_code.co_filename}, line {tb.tb_lineno})"
+        tb = tb.tb_next
+    if isinstance(e, SyntaxError):
+        line = f" ({e.filename}, line {e.lineno})"
+    return SchemeError(f"scheme {where} failed to load: {type(e).__name__}: {e}{line}")
+
+
 def _import(module: str) -> Scheme:
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
         if e.name and module.startswith(e.name):
             raise SchemeError(f"no scheme module {module!r}") from None
-        raise
+        raise _failed(module, e) from None
+    except Exception as e:
+        raise _failed(module, e) from None
     return _from_module(mod, module)
 
 
@@ -164,6 +195,9 @@ def _load_file(path: Path) -> Scheme:
         sys.modules[name] = mod             # numba's cache and pickling find the module by name
         try:
             spec.loader.exec_module(mod)
+        except Exception as e:
+            del sys.modules[name]
+            raise _failed(str(path), e) from None
         except BaseException:
             del sys.modules[name]
             raise
