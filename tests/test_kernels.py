@@ -1,6 +1,7 @@
 """The compiled per-tick kernels: the same source uncompiled computes the same run, the kernel
-cache lives outside the package and is reused, a machine with nowhere to cache still runs,
-and the Pinocchio fallback computes what the closed form does."""
+cache lives outside the package and is reused, follows the edit (each kernel's key is its
+source closure) and keeps each scheme's step apart, a machine with nowhere to cache still
+runs, and the Pinocchio fallback computes what the closed form does."""
 
 from __future__ import annotations
 
@@ -21,18 +22,29 @@ DUMP = """
 import sys, numpy as np
 from dualtele.config import load_config
 from dualtele.runtime.lockstep import run
-r = run(load_config(sys.argv[1], sys.argv[3:]))
-np.savez(sys.argv[2], **{f"{n}/{c}": v for n, d in r.data.items() for c, v in d.items()})
+sets = sys.argv[3:]
+schemes = [a.split("=", 1)[1] for a in sets if a.startswith("scheme=")] or ["paper"]
+rest = [a for a in sets if not a.startswith("scheme=")]
+out = {}
+for sc in schemes:
+    r = run(load_config(sys.argv[1], rest + [f"scheme={sc}"]))
+    out.update({f"{sc}:{n}/{c}": v for n, d in r.data.items() for c, v in d.items()})
+np.savez(sys.argv[2], **out)
 """
 
 
-def _run_subprocess(tmp_path: Path, env: dict, name: str) -> tuple[dict, str]:
+def _run_subprocess(tmp_path: Path, env: dict, name: str, *schemes: str) -> tuple[dict, str]:
+    """CASE run in a process of its own under each scheme (paper alone by default): its columns
+    as `<scheme>:<node>/<column>` (a single paper run: `<node>/<column>`), and its stderr."""
     out = tmp_path / f"{name}.npz"
-    p = subprocess.run([sys.executable, "-c", DUMP, CASE[0], str(out), *CASE[1]], env={**os.environ, **env},
-                       capture_output=True, text=True, timeout=240)
+    p = subprocess.run([sys.executable, "-c", DUMP, CASE[0], str(out), *CASE[1], *(f"scheme={s}" for s in schemes)],
+                       env={**os.environ, **env}, capture_output=True, text=True, timeout=240)
     assert p.returncode == 0, p.stderr
     with np.load(out) as z:
-        return {k: z[k] for k in z.files}, p.stderr
+        got = {k: z[k] for k in z.files}
+    if not schemes:
+        got = {k.removeprefix("paper:"): v for k, v in got.items()}
+    return got, p.stderr
 
 
 def _flat(data: dict) -> dict:
@@ -71,12 +83,26 @@ def test_the_kernel_cache_lives_outside_the_package_and_is_reused(tmp_path):
     _assert_compile_notice(err1, cached=True)
     files = sorted(p.relative_to(cache) for p in cache.rglob("*") if p.is_file())
     assert any(str(f).endswith(".nbi") for f in files) and any(str(f).endswith(".nbc") for f in files)
-    assert len({f.parts[0] for f in files}) == 1            # one folder: the sources' fingerprint
+    assert len({f.parts[0] for f in files}) == 1            # one folder: numba's version
     second, err = _run_subprocess(tmp_path, env, "second")
     assert sorted(p.relative_to(cache) for p in cache.rglob("*") if p.is_file()) == files
     assert "compile at every start" not in err
     assert "compil" not in err, err
     _assert_same_run(first, second, 0.0)
+    # another scheme compiles its laws and the step bound to them, nothing it shares
+    direct, err = _run_subprocess(tmp_path, env, "direct", "direct")
+    _assert_compile_notice(err, cached=True)
+    def base(f):                                 # a kernel's cache files: <module>.<name>-<line>.py311...
+        return f.name.split(".py")[0]
+    shared = {base(f) for f in files if "__" not in base(f)}
+    added = [f for f in cache.rglob("*.nbc") if f.relative_to(cache) not in files]
+    assert added and not [f.name for f in added if base(f) in shared]      # no kernel paper's run built rebuilt
+    assert any("node_step__" in f.name for f in added) and any(f.name.startswith("direct.") for f in added)
+    # both loaded into a third process: each scheme's step its own (compiled in two processes,
+    # a step named as another's would be taken for it)
+    both, err = _run_subprocess(tmp_path, env, "both", "paper", "direct")
+    assert "compil" not in err, err
+    _assert_same_run({f"paper:{k}": v for k, v in first.items()} | direct, both, 0.0)
 
 
 # one kernel and what it calls, not a whole run: without a cache every kernel takes the same
@@ -149,3 +175,77 @@ def test_a_kernel_called_with_constants_is_compiled_once_per_argument_types():
 
     assert outer(2.0) == 6.0
     assert len(inner.signatures) == 1
+
+
+FINGERPRINT = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from dualtele.jit import closure_fingerprint
+import lawmod
+print(closure_fingerprint(lawmod.tick.py_func))
+"""
+LAWMOD = """
+from dualtele.jit import kernel
+from helpers import GAIN, OFFSETS, scale
+@kernel
+def tick(x):
+    return scale(x[OFFSETS.a]) * GAIN
+"""
+HELPERS = """
+from collections import namedtuple
+from dualtele.jit import kernel
+OFFSETS = namedtuple("Offsets", "a b")(0, 1)
+GAIN = 2.0
+@kernel
+def scale(v):
+    return 3.0 * v
+@kernel
+def unused(v):
+    return v
+"""
+
+
+@pytest.mark.parametrize("edit, changes", [
+    (("", ""), False),
+    (("GAIN = 2.0", "GAIN = 2.0   # a comment: no code"), False),
+    (("    return v\n", "    return v + 1.0\n"), False),           # a kernel the law does not call
+    (("    return 3.0 * v", "    return 4.0 * v"), True),           # the callee's code
+    (("GAIN = 2.0", "GAIN = 2.5"), True),                             # a constant it reads
+    (("(0, 1)", "(1, 0)"), True),                                     # a block's offsets
+])
+def test_a_kernels_cache_key_follows_its_source_closure(tmp_path, edit, changes):
+    """A kernel's key covers what it calls and reads in other files, and nothing else: an
+    edit elsewhere in the callee's file, a comment, or a kernel it does not call leaves the
+    key (and its compiled code) alone; the callee's code or a constant it reads changes it."""
+    def fingerprint(helpers: str) -> str:
+        d = tmp_path / f"v{abs(hash(helpers))}"
+        d.mkdir(exist_ok=True)
+        (d / "lawmod.py").write_text(LAWMOD)
+        (d / "helpers.py").write_text(helpers)
+        p = subprocess.run([sys.executable, "-c", FINGERPRINT, str(d)], capture_output=True, text=True, timeout=60,
+                           env={**os.environ, "DUALTELE_CACHE_DIR": str(tmp_path / "cache")})
+        assert p.returncode == 0, p.stderr
+        return p.stdout.strip()
+    assert (fingerprint(HELPERS) != fingerprint(HELPERS.replace(*edit))) == changes
+
+
+def test_specialize_binds_a_global_on_every_call_path():
+    """The node step, bound to two schemes' laws: each copy (and the copies of the callers on
+    the path to the bound names) reads its own laws, under a name of its own; a kernel off the
+    path is shared."""
+    from dualtele.jit import DISABLED, specialize
+    from dualtele.runtime import step
+    from dualtele.schemes import registry
+    require(not DISABLED, "compiled kernels (this run has NUMBA_DISABLE_JIT=1)", None)
+    a = step.for_scheme(step.node_step_at, "paper")
+    b = step.for_scheme(step.node_step_at, "direct")
+    assert a is step.for_scheme(step.node_step_at, "paper") and a is not b
+    ga, gb = a.py_func.__globals__, b.py_func.__globals__
+    assert ga["node_step"] is not gb["node_step"] and ga["node_step"] is not step.node_step
+    lt = ga["node_step"].py_func.__globals__["law_tick"].py_func.__globals__
+    assert lt["MASTER_TICK"] is registry.get("paper").master.tick and lt["SLAVE_TICK"] is registry.get("paper").slave.tick
+    assert ga["node_views"] is gb["node_views"] is step.node_views                  # off the path: shared
+    assert ga["node_step"].py_func.__globals__["poll"] is step.poll
+    assert a.py_func.__qualname__ != b.py_func.__qualname__ and a.py_func.__qualname__.startswith("node_step_at__")
+    with pytest.raises(ValueError, match="reads none of"):
+        specialize(step.node_views, MASTER_TICK=None)

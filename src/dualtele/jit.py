@@ -90,8 +90,8 @@ if CACHE_DIR is None and not DISABLED:
           "they compile at every start", file=sys.stderr)
 
 
-# a cold compile's time as measured on 2 cores (README: the ranges and the load they were measured at)
-COMPILE_S = "typically 40-90 s, longer on a loaded machine"
+# a compile's time on 2 cores: a fresh cache ~35-40 s, a further scheme or an edited law ~15 s (README)
+COMPILE_S = "typically 15-40 s, longer on a loaded machine"
 
 
 def _stderr():
