@@ -249,3 +249,17 @@ def test_specialize_binds_a_global_on_every_call_path():
     assert a.py_func.__qualname__ != b.py_func.__qualname__ and a.py_func.__qualname__.startswith("node_step_at__")
     with pytest.raises(ValueError, match="reads none of"):
         specialize(step.node_views, MASTER_TICK=None)
+
+
+def test_threads_binding_one_step_get_one_copy_cached_outside_the_package():
+    """The batched runner's threads bind the step at once: one copy for all, its cache in
+    the kernel cache folder (a race once put one in the sources' __pycache__)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from dualtele.jit import CACHE_DIR, DISABLED
+    from dualtele.runtime import step, system
+    require(not DISABLED and CACHE_DIR is not None, "compiled kernels with a cache folder", None)
+    with ThreadPoolExecutor(8) as ex:
+        got = list(ex.map(lambda _: step.for_scheme(system.run_ticks, "tdpa"), range(16)))
+    assert all(g is got[0] for g in got)
+    assert Path(got[0]._cache.cache_path).is_relative_to(CACHE_DIR)

@@ -28,5 +28,5 @@ def test_objectives_named_by_the_actual_signals_symbol():
 @pytest.mark.parametrize("scheme", builtin_names())
 def test_every_plotted_series_has_a_colour(scheme):
     for node in ("m1", "m2", "slave"):
-        labels = {s.label for s in node_series(node, Columns.of(node, scheme)) if s.column >= 0}
-        assert labels and labels <= set(COLOURS), (node, labels - set(COLOURS))
+        keys = {s.colour for s in node_series(node, Columns.of(node, scheme)) if s.column >= 0}
+        assert keys and keys <= set(COLOURS), (node, keys - set(COLOURS))

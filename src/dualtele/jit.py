@@ -34,6 +34,7 @@ import hashlib
 import os
 import shutil
 import sys
+import threading
 import time
 import types as pytypes
 from pathlib import Path
@@ -256,12 +257,13 @@ def kernel(fn=None, *, parallel: bool = False, nogil: bool = False, inline: bool
     if CACHE_DIR is None:
         out = _one_version(numba.njit(cache=False, **opts)(fn))
     else:
-        saved = numba.config.CACHE_DIR
-        numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
-        try:
-            out = _cached(_one_version(numba.njit(cache=True, **opts)(fn)), repr(sorted(opts.items())))
-        finally:
-            numba.config.CACHE_DIR = saved
+        with _LOCK:                                 # (specialize may run on a batch's threads)
+            saved = numba.config.CACHE_DIR
+            numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
+            try:
+                out = _cached(_one_version(numba.njit(cache=True, **opts)(fn)), repr(sorted(opts.items())))
+            finally:
+                numba.config.CACHE_DIR = saved
     _OPTIONS[id(out)] = (out, dict(parallel=parallel, nogil=nogil, inline=inline))
     return out
 
@@ -287,6 +289,7 @@ def _one_version(dispatcher):
 
 # --- one step, transformed: a kernel with some globals bound to other values
 _SPECIAL: dict[tuple, object] = {}
+_LOCK = threading.RLock()       # the batched runner's threads bind the same kernels at once
 
 
 def _reads(fn, names: frozenset, seen: dict) -> bool:
@@ -323,7 +326,12 @@ def specialize(kern, **bindings):
     on its call paths that reads one of the names is copied too (with the copies of its
     callees), the others are shared. The copy compiles and caches as a kernel of its own
     (same decorator options) under a name of its own (`_binding_tag`); the same kernel and
-    bindings give the same copy."""
+    bindings give the same copy (one copy, whichever thread asks first)."""
+    with _LOCK:
+        return _specialize(kern, bindings)
+
+
+def _specialize(kern, bindings: dict):
     key = (id(kern),) + tuple(sorted((n, id(v)) for n, v in bindings.items()))
     if key in _SPECIAL:
         return _SPECIAL[key]
@@ -340,7 +348,7 @@ def specialize(kern, **bindings):
         else:
             callee = _function(g[n])
             if callee is not None and _reads(callee, names, seen) and not isinstance(g[n], _Intrinsic):
-                g[n] = specialize(g[n], **bindings)
+                g[n] = _specialize(g[n], bindings)
     copy = pytypes.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
     copy.__qualname__ = f"{fn.__qualname__}__{_binding_tag(bindings)}"
     copy.__module__, copy.__doc__ = fn.__module__, fn.__doc__

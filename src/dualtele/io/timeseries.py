@@ -29,11 +29,12 @@ class Columns:
     names: tuple[str, ...]
     units: tuple[str, ...]
     slices: dict
+    scheme: str = "paper"       # the scheme whose declaration laid them out
 
     @classmethod
     def of(cls, node: str, scheme: str = "paper") -> "Columns":
         lay = layout(node, scheme)
-        return cls(lay.names, lay.units, lay.index)
+        return cls(lay.names, lay.units, lay.index, scheme)
 
     def __len__(self) -> int:
         return len(self.names)

@@ -4,7 +4,8 @@ visibility, and the axis ranges — laid out the way a reader reads the paper's 
 One column per task axis: positions (x_m1, x_m2, x_s, x_sd), the measured forces (F_h1, F_h2,
 F_e; their Kalman estimates listed in the legend but hidden until clicked, since they lie on
 top of the measured ones), the desired forces (F_hd1, F_hd2, F_ed, eqs. 7-9) in a view of their
-own, and the sliding variable S. Below: the measured channel delays and, for the three-process
+own, and the row the scheme declares (the paper's sliding variable S, a baseline's tracking
+error e). Below: the measured channel delays and, for the three-process
 runtime only, the loop periods (in lock-step that figure is the host's wall time per simulated
 tick, which says nothing about the experiment, so it is neither logged nor shown).
 
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from dualtele.config import base_dir_of, DIRECTIONS, read_csv_samples
+from dualtele.io.panels import third_panel, ylabel
 from dualtele.io.timeseries import read_timeseries
 from dualtele.topology import AXES, NODES
 
@@ -52,23 +54,26 @@ _IDS = uuid.UUID("6c0d5f3e-4b1a-4d7e-9b0a-2f9c8e1d7a55")     # namespace of the 
 class View:
     name: str
     contents: tuple[str, ...]        # entity paths or queries
-    kind: str                        # "positions", "forces", "desired", "S", "delays", "period"
+    kind: str                        # "positions", "forces", "desired", "panel", "delays", "period"
 
 
-def axis_views(ax: str) -> list[View]:
+def axis_views(ax: str, scheme: str = "paper") -> list[View]:
+    """One axis's column: positions, forces, desired forces, and the row the scheme declares
+    (its `panel`: the paper's sliding variable S, a baseline's tracking error e)."""
+    panel = third_panel(scheme)
     return [
         View(f"positions {ax} [m]", (f"/m1/x/{ax}", f"/m2/x/{ax}", f"/slave/x/{ax}", f"/slave/x_sd/{ax}"),
              "positions"),
         View(f"forces {ax} [N]", (f"/m1/F_h/{ax}", f"/m2/F_h/{ax}", f"/slave/F_e/{ax}", f"/m1/F_h_hat/{ax}",
                                   f"/m2/F_h_hat/{ax}", f"/slave/F_e_hat/{ax}"), "forces"),
         View(f"desired forces {ax} [N]", (f"/m1/r/{ax}", f"/m2/r/{ax}", f"/slave/F_ed/{ax}"), "desired"),
-        View(f"sliding variable S {ax} [m/s]", (f"/slave/S/{ax}",), "S"),
+        View(ylabel(panel, ax, scheme), (f"/slave/{panel.signal}/{ax}",), "panel"),
     ]
 
 
-def views(lockstep: bool) -> list[View]:
+def views(lockstep: bool, scheme: str = "paper") -> list[View]:
     """Every view of the blueprint, in layout order."""
-    out = [v for ax in AXES for v in axis_views(ax)]
+    out = [v for ax in AXES for v in axis_views(ax, scheme)]
     out.append(View("channel delays [s]", tuple(f"/{n}/delay/**" for n in NODES), "delays"))
     if not lockstep:
         out.append(View("loop period [s]", tuple(f"/{n}/timing/period" for n in NODES), "period"))
@@ -183,7 +188,7 @@ def configured_top(cfg, sender: str, receiver: str) -> float:
     return max(top, dm.floor) + spread
 
 
-def fitted_ranges(run_dir: Path) -> dict[str, tuple[float, float]]:
+def fitted_ranges(run_dir: Path, scheme: str = "paper") -> dict[str, tuple[float, float]]:
     """View name -> y range holding the view's curves (hidden ones too), from the run's time
     series files; views whose data are not in the files (delays, periods) are left out."""
     data = {}
@@ -192,7 +197,7 @@ def fitted_ranges(run_dir: Path) -> dict[str, tuple[float, float]]:
         if f.exists():
             data[n] = read_timeseries(f)
     out = {}
-    for v in views(lockstep=False):
+    for v in views(lockstep=False, scheme=scheme):
         vals = []
         for path in v.contents:
             node, sig, *ax = path.strip("/").split("/")
@@ -226,8 +231,8 @@ def blueprint(cfg, lockstep: bool, ranges: dict[str, tuple[float, float]] | None
         return rrb.TimeSeriesView(name=v.name, origin="/", contents=list(v.contents), axis_x=x_axis(margin),
                                   plot_legend=rrb.PlotLegend(corner="RightTop", visible=True), **kw)
 
-    vs = views(lockstep)
-    columns = [rrb.Vertical(*[ts_view(v) for v in axis_views(ax)], name=f"axis {ax}") for ax in AXES]
+    vs = views(lockstep, cfg.scheme)
+    columns = [rrb.Vertical(*[ts_view(v) for v in axis_views(ax, cfg.scheme)], name=f"axis {ax}") for ax in AXES]
     timing = [ts_view(v, X_MARGIN_NARROW) for v in vs if v.kind in ("delays", "period")]
     root = rrb.Horizontal(*columns, rrb.Vertical(*timing, name="timing"), column_shares=[2, 2, 1])
     _fix_ids(root)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from dualtele.io.panels import third_panel
 from dualtele.topology import NODE_TAG, NODES, ROLE, entity_path, peers, symbol
 PEERS = {n: peers(n) for n in NODES}
 # the column holding the sequence number of the newest message accepted from each peer
@@ -27,13 +28,25 @@ class Series:
     column: int        # index into the node's row, or -1 - k for the k-th derived value
 
 
-PLOTTED = {"master": ("x", "F_h", "F_h_hat", "r"), "slave": ("x", "x_sd", "F_e", "F_e_hat", "F_ed", "S")}
+PLOTTED = {"master": ("x", "F_h", "F_h_hat", "r"), "slave": ("x", "x_sd", "F_e", "F_e_hat", "F_ed")}
 
 
-def _plot_signals(node: str) -> list[tuple[str, str]]:
-    """(column signal, label) of the signals the paper-style views show: the label is the
-    signal's paper symbol (topology.py)."""
-    return [(name, symbol(node, name)) for name in PLOTTED[ROLE[node]]]
+PANEL_COLOUR = "S"           # the figures' colour of the scheme's own row (io/figures.py COLOURS)
+
+
+def _plot_signals(node: str, scheme: str = "paper") -> list[tuple[str, str, str]]:
+    """(column signal, label, colour key) of the signals the paper-style views show: the label
+    is the signal's paper symbol (topology.py); the slave adds its scheme's declared panel
+    signal, in the panel's colour."""
+    out = [(name, symbol(node, name), symbol(node, name)) for name in PLOTTED[ROLE[node]]]
+    if ROLE[node] == "slave":
+        sig = third_panel(scheme).signal
+        try:
+            label = symbol(node, sig, scheme)
+        except KeyError:                    # declared without a paper symbol: its name
+            label = sig
+        out.append((sig, label, PANEL_COLOUR))
+    return out
 
 
 def _axis_suffixes(columns, name: str) -> list[tuple[str, int]]:
@@ -47,11 +60,11 @@ def node_series(node: str, columns, signals: str = "plots") -> list[Series]:
     """Every series a node logs, row-sourced first, then the derived delays and period."""
     out: list[Series] = []
     seen: set[str] = set()
-    for name, label in _plot_signals(node):
-        if name not in columns.slices:           # S: the paper's scheme only (docs/schemes.md)
+    for name, label, colour in _plot_signals(node, columns.scheme):
+        if name not in columns.slices:
             continue
         for sfx, j in _axis_suffixes(columns, name):
-            out.append(Series(f"{node}/{name}/{sfx}", label, label, j))
+            out.append(Series(f"{node}/{name}/{sfx}", label, colour, j))
         seen.add(name)
     if signals == "all":
         for name in columns.slices:

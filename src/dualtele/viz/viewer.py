@@ -197,11 +197,22 @@ def settle(client, timeout: float = 90.0, quiet_for: float = 1.5, views: int = 1
     raise ViewerError(f"the viewer was still loading after {timeout:.0f} s")
 
 
+def _scheme_of(run_dir: Path) -> str:
+    """The scheme a run folder's config names ("paper" where it says none or cannot be read)."""
+    import yaml
+    try:
+        scheme = (yaml.safe_load((Path(run_dir) / "config.yaml").read_text()) or {}).get("scheme", "paper")
+        from dualtele.schemes import registry
+        return registry.resolve(scheme)
+    except Exception:
+        return "paper"
+
+
 def show_run(client, run_dir: Path, timeout: float = 90.0):
     """Wait until the run's recordings are shown with their blueprint, then fit the views' y
     ranges to the run's time series. Returns (state, {view name: range applied})."""
     st = settle(client, timeout, views=2)
-    ranges = fitted_ranges(run_dir)
+    ranges = fitted_ranges(run_dir, _scheme_of(run_dir))
     by_name = {v.name: v.view_id for v in st.views}
     patch = {f"/view/{by_name[n]}/ScalarAxis": {"ScalarAxis": {"range": list(r)}}
              for n, r in ranges.items() if n in by_name}
