@@ -204,6 +204,10 @@ def closure_fingerprint(fn) -> str:
         return hit[1]
     _MEMO[id(fn)] = (fn, "cycle")               # a recursive call path hashes as a marker
     parts, names = _code_parts(fn.__code__)
+    # the module too: compiled code finds its globals by module name (numba rebuilds a cached
+    # kernel's environment by importing it), so the same source in two files (a scheme file
+    # copied to another folder) must not share the cached copy that names the other module
+    parts.append(b"module=" + str(fn.__module__).encode())
     g = fn.__globals__
     for n in sorted(names):
         if n in g:
