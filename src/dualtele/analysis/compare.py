@@ -67,8 +67,11 @@ class SchemeTask:
     out: Path
     overwrite: bool
     free_response: bool
+    loads: tuple = ()             # schemes whose blocks `base` holds (its own, the compared ones)
 
     def config(self):
+        for ref in self.loads:    # a spawned worker knows only the shipped schemes' blocks
+            registry.resolve(ref, self.base_dir)
         data = copy.deepcopy(self.base)
         data["scheme"] = self.scheme
         cfg = build_config(data, f"{self.source} [scheme={self.scheme}]", self.base_dir)
@@ -138,7 +141,8 @@ def compare(cfg, source: str, schemes: tuple[str, ...], out: Path, workers: int 
         raise OutputError(f"{out}: already holds a comparison; choose another folder or pass --overwrite")
     check_writable(out)
     base = to_plain(cfg)
-    tasks = [SchemeTask(base, s, source, base_dir_of(cfg), out, overwrite, free_response) for s in schemes]
+    loads = tuple(dict.fromkeys((cfg.scheme, *schemes)))
+    tasks = [SchemeTask(base, s, source, base_dir_of(cfg), out, overwrite, free_response, loads) for s in schemes]
     for t in tasks:
         t.config()                               # every scheme's config validates before anything runs
     n = min(len(tasks), max(1, workers or os.cpu_count() or 1))
