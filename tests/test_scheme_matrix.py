@@ -306,32 +306,27 @@ def blueprint_and_series(test_scheme, scheme):
     return blueprint_views(cfg), logged, registry.get(cfg.scheme).panel
 
 
+def cfg_scheme(test_scheme, scheme: str) -> str:
+    config, overrides = config_of(scheme, test_scheme)
+    return load_config(config, overrides).scheme
+
+
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_blueprint_builds_and_names_the_schemes_series(test_scheme, scheme):
     """The viewer's layout for a run of each scheme, built without a viewer: the views of
     views(lockstep=True), every series the scheme's nodes log (viz/series.py with the
-    scheme's columns) shown in one, and each view but the paper's S row naming only series
-    the scheme logs."""
+    scheme's columns) shown in one, and each view naming only series the scheme logs (the
+    scheme's own row too: its declared panel, not the paper's S)."""
     from dualtele.viz.blueprint import views
     table, logged, _ = blueprint_and_series(test_scheme, scheme)
-    assert set(table) == {v.name for v in views(lockstep=True)}
+    assert set(table) == {v.name for v in views(lockstep=True, scheme=cfg_scheme(test_scheme, scheme))}
     queries = [q for qs in table.values() for q in qs]
     assert all(any(matches(q, p) for q in queries) for p in logged), "a logged series is in no view"
     for name, qs in table.items():
-        if not name.startswith("sliding variable"):
-            assert all(any(matches(q, p) for p in logged) for q in qs), f"{name}: names a series {scheme} does not log"
+        assert all(any(matches(q, p) for p in logged) for q in qs), f"{name}: names a series {scheme} does not log"
 
 
-def _panel_is_not_s(scheme: str) -> bool:
-    return scheme == FILE or registry.get(scheme).panel.signal != "S"     # the file scheme: pp's e
-
-
-@pytest.mark.parametrize("scheme", [
-    pytest.param(s, marks=pytest.mark.xfail(
-        strict=True, reason="the blueprint's third row is the paper's sliding variable S under every scheme: a "
-                            "baseline's declared panel (its tracking error e) is neither logged nor shown, and its "
-                            "S views are empty (viz/blueprint.py axis_views, viz/series.py PLOTTED)"))
-    if _panel_is_not_s(s) else s for s in SCHEMES])
+@pytest.mark.parametrize("scheme", SCHEMES)
 def test_blueprint_shows_the_schemes_panel(test_scheme, scheme):
     """The row the scheme declares for its report (registry `Panel`: the paper's S, a
     baseline's e) is a view of series the scheme logs, as the report's figure has it."""
