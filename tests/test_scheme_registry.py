@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import ROOT
+from conftest import ROOT, require
 from dualtele.config import ConfigError, load_config
 from dualtele.messages.codec import kind_of
 from dualtele.schemes import registry
@@ -122,8 +122,9 @@ def test_a_wrong_declaration_is_refused_at_load_with_one_message(tmp_path, edit,
     role's, an index entry naming no signal, a tick that is not compiled, a module that does
     not import, a name already taken: `dualtele run` ends with exit 2 and one message naming
     the scheme's file, before anything is compiled or written."""
-    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0") and "kernel" in says:
-        pytest.skip("with NUMBA_DISABLE_JIT=1 a kernel is a plain function")
+    if "kernel" in says:
+        from dualtele.jit import DISABLED
+        require(not DISABLED, "compiled kernels (with NUMBA_DISABLE_JIT=1 a kernel is a plain function)", None)
     name = f"bad{abs(hash(says)) % 10000}"
     old, new = (e.replace("{name}", name) for e in edit)
     cfg = _example(tmp_path, name, (old, new))

@@ -9,7 +9,7 @@ import pytest
 from conftest import CONFIGS
 from dualtele.config import load_config
 from dualtele.runtime.lockstep import build_loops
-from dualtele.runtime.step import node_step
+from dualtele.runtime.step import for_scheme, node_step
 from dualtele.runtime.table import AddressTable, view2, view3
 from dualtele.topology import NODES
 from dualtele.transport.memory import MemoryBus
@@ -46,6 +46,7 @@ def test_the_step_through_the_table_is_the_step_over_the_arrays(scheme):
     loops = build_loops(cfg, bus.publish, None)
     bus.attach({x: lp.inbox for x, lp in loops.items()})
     ts = int(round(cfg.timing.Ts * 1e9))
+    step = for_scheme(node_step, cfg.scheme)          # the step bound to the scheme's laws
     checked = 0
     for k in range(300):
         for x in NODES:
@@ -54,7 +55,7 @@ def test_the_step_through_the_table_is_the_step_over_the_arrays(scheme):
                 a = lp.arrays
                 obs, tr = lp.core.sense()
                 ni, row, law, ch, grd, pub = _copies(a, lp)
-                want = node_step(k * ts, ni, row, law, (obs.copy(), tr.copy()), tuple(ch), grd, pub, a.chk,
+                want = step(k * ts, ni, row, law, (obs.copy(), tr.copy()), tuple(ch), grd, pub, a.chk,
                                  tuple(x.copy() for x in a.lk))
                 got = a.step(k * ts, obs, tr)
                 assert got == want

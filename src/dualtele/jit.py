@@ -257,7 +257,7 @@ def kernel(fn=None, *, parallel: bool = False, nogil: bool = False, inline: bool
     if CACHE_DIR is None:
         out = _one_version(numba.njit(cache=False, **opts)(fn))
     else:
-        with _LOCK:                                 # (specialize may run on a batch's threads)
+        with _BIND_LOCK:                                 # (specialize may run on a batch's threads)
             saved = numba.config.CACHE_DIR
             numba.config.CACHE_DIR = str(CACHE_DIR)     # read when the dispatcher picks its cache locator
             try:
@@ -289,7 +289,7 @@ def _one_version(dispatcher):
 
 # --- one step, transformed: a kernel with some globals bound to other values
 _SPECIAL: dict[tuple, object] = {}
-_LOCK = threading.RLock()       # the batched runner's threads bind the same kernels at once
+_BIND_LOCK = threading.RLock()       # the batched runner's threads bind the same kernels at once
 
 
 def _reads(fn, names: frozenset, seen: dict) -> bool:
@@ -327,7 +327,7 @@ def specialize(kern, **bindings):
     callees), the others are shared. The copy compiles and caches as a kernel of its own
     (same decorator options) under a name of its own (`_binding_tag`); the same kernel and
     bindings give the same copy (one copy, whichever thread asks first)."""
-    with _LOCK:
+    with _BIND_LOCK:
         return _specialize(kern, bindings)
 
 
