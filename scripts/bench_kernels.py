@@ -108,11 +108,7 @@ def cold_against(rev: str, runs: int) -> dict:
     """Cold starts of this code and of revision `rev`, alternating, each with a fresh cache."""
     out: dict = {"rev": rev, "now": [], "then": []}
     with tempfile.TemporaryDirectory(prefix="dualtele-cold-") as d:
-        then = Path(d) / "then"
-        then.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src", "configs"], check=True,
-                                 capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(then)], input=archive, check=True)
+        then = _tree(rev, Path(d) / "then")
         for i in range(runs):
             out["then"].append(startup_split(Path(d) / f"c-then-{i}", {}, then))
             out["now"].append(startup_split(Path(d) / f"c-now-{i}", {}))
