@@ -138,7 +138,7 @@ def _check(s: Scheme, where: str) -> Scheme:
 def _register(s: Scheme, ref: str, where: str) -> Scheme:
     s = _check(s, where)
     taken = {n: f"dualtele.schemes.{n}" for n in builtin_names()} | installed()
-    if s.name in taken and ref != s.name:
+    if s.name in taken and ref not in (s.name, taken[s.name]):     # (its own module by its dotted name is fine)
         raise SchemeError(f"scheme {s.name!r} is declared twice: {taken[s.name]} and {where} (rename the latter)")
     if s.name in _BY_NAME and _BY_NAME[s.name].source != s.source:
         raise SchemeError(f"scheme {s.name!r} is declared twice: {_BY_NAME[s.name].source} and {where}")
