@@ -50,25 +50,32 @@ def resolve_scheme(ref: str, base_dir: Path | None) -> str:
     return out
 
 
-def declared_blocks(scheme: str | None) -> dict[str, type]:
-    """key -> model of every block a shipped scheme or the selected one declares."""
+def declared_blocks(scheme: str | None, loaded: bool = False) -> dict[str, type]:
+    """key -> model of every block a shipped or installed scheme or the selected one declares
+    (`loaded`: and any other scheme this process has loaded, e.g. one a `compare` runs)."""
     out: dict[str, type] = {}
-    for s in registry.load_all() + ((registry.get(scheme),) if scheme else ()):
+    schemes = [registry.get(n) for n in registry.available()] + ([registry.get(scheme)] if scheme else [])
+    for s in schemes:
         for key, model in s.config.items():
             if out.setdefault(key, model) is not model:
                 raise ValueError(f"schemes.{key} is declared by two schemes with different models")
+    for s in registry.loaded() if loaded else ():
+        for key, model in s.config.items():
+            out.setdefault(key, model)           # (the selected scheme's model wins)
     return out
 
 
 def scheme_blocks(raw, scheme: str | None) -> SchemeBlocks:
-    """`schemes:` as given (a mapping, or SchemeBlocks) -> every declared block validated, the
-    missing ones at their defaults (`scheme` None: the config's scheme was refused, so a block
+    """`schemes:` as given (a mapping, or SchemeBlocks) -> every given block validated against
+    the model its scheme declares, the shipped and the selected scheme's missing ones at their
+    defaults (`scheme` None: the config's scheme was refused, so a block
     only it would declare is not reported again)."""
     if isinstance(raw, SchemeBlocks):
         raw = {k: v for k, v in (raw.model_extra or {}).items()}
     if not isinstance(raw, dict):
         raise ValueError(f"schemes must be a mapping of blocks, got {type(raw).__name__}")
-    models = declared_blocks(scheme)
+    defaults = declared_blocks(scheme)
+    models = declared_blocks(scheme, loaded=True)
     unknown = sorted(set(raw) - set(models))
     if unknown and scheme is None:           # the scheme itself was refused: that is the one message
         raw = {k: v for k, v in raw.items() if k in models}
@@ -77,6 +84,8 @@ def scheme_blocks(raw, scheme: str | None) -> SchemeBlocks:
                          f"{', '.join(map(repr, unknown))} (declared: {', '.join(sorted(models)) or 'none'})")
     out = {}
     for key, model in models.items():
+        if key not in raw and key not in defaults:
+            continue                             # another loaded scheme's block, not given: not filled in
         v = raw.get(key, {})
         if isinstance(v, model):
             out[key] = v
