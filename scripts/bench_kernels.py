@@ -16,7 +16,7 @@ in the same run), printed at the end as "issue 19 targets".
 the code before schemes became plugins), alternating, each in a copy of its tree with a fresh
 cache: README command 1 on a fresh machine (`dualtele run configs/paper/exp1.yaml`, the whole
 command); the next run after a code edit of one law file (nodes/master.py), as a fraction of
-the cold compile; the next run after an edit of a module no kernel calls (io/metrics.py).
+the cold compile; the next run after an edit of a module no kernel calls (runtime/launcher.py).
 """
 
 from __future__ import annotations
@@ -119,6 +119,7 @@ LAW_EDIT = ("    fu0, fu1 = node_begin(p, s, coef, tm, obs)\n    r0, r1 = desire
             "    fu0, fu1 = node_begin(p, s, coef, tm, obs)\n    r0, r1 = desired_hand_force(p, ix, row)\n"
             "    r0 = r0 * g + r0 * (1.0 - g)\n")      # new code, the same numbers to rounding
 IO_EDIT = "\n\ndef _bench_edit():\n    return 1\n"
+IO_FILE = "src/dualtele/runtime/launcher.py"     # in a package whose every file the old cache key hashed
 
 
 def _tree(rev: str | None, into: Path) -> Path:
@@ -157,7 +158,7 @@ def edit_rows(root: Path, cache: Path) -> dict:
         raise SystemExit(f"bench_kernels: {law}: the law edit's anchor is not there")
     law.write_text(src.replace(LAW_EDIT[0], LAW_EDIT[1], 1))
     after_law = _run_exp1(root, cache)
-    io = root / "src/dualtele/io/metrics.py"
+    io = root / IO_FILE
     io.write_text(io.read_text() + IO_EDIT)
     after_io = _run_exp1(root, cache)
     return {"cold": cold, "law_edit": after_law, "io_edit": after_io}
@@ -181,7 +182,7 @@ def print_edit_targets(c: dict) -> None:
         for r in c[side]:
             print(f"  {side:4s} ({'this tree' if side == 'now' else c['rev']}): README command 1 cold "
                   f"{r['cold'][0]:.1f} s ({r['cold'][1]:.1f} s compiling); after a law edit {r['law_edit'][0]:.1f} s "
-                  f"({r['law_edit'][1]:.1f} s compiling); after an io/ edit {r['io_edit'][0]:.1f} s "
+                  f"({r['law_edit'][1]:.1f} s compiling); after the other edit {r['io_edit'][0]:.1f} s "
                   f"({r['io_edit'][1]:.1f} s compiling)")
     cold, then = best("now", "cold", 0), best("then", "cold", 0)
     print(f"  README command 1 on a fresh machine: {cold:.1f} s (at {c['rev']} {then:.1f} s, {cold / then:.2f}x)  "
@@ -191,7 +192,7 @@ def print_edit_targets(c: dict) -> None:
     print(f"  recompile after editing one law file: {frac:.2f} of a cold compile (at {c['rev']} {frac_then:.2f})  "
           f"target <= 0.33  {'met' if frac <= 1 / 3 else 'NOT met'}")
     io_s = best("now", "io_edit", 1)
-    print(f"  recompile after editing a module no kernel calls: {io_s:.1f} s (at {c['rev']} "
+    print(f"  recompile after editing a module no kernel calls ({IO_FILE}): {io_s:.1f} s (at {c['rev']} "
           f"{best('then', 'io_edit', 1):.1f} s)  target 0 s  {'met' if io_s == 0 else 'NOT met'}")
 
 
