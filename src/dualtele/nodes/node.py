@@ -1,10 +1,12 @@
 """The node objects: one `MasterNode` and one `SlaveNode` for every scheme, each the compiled
-tick of a `Law` (its scheme's, dualtele/schemes/) wired to a device; the runtime owns the clock, the bus and
-the records, and the same object runs in the lock-step runner and in a process.
+tick of a `Law` (its scheme's, dualtele/schemes/) wired to a device; the runtime owns the
+clock, the bus and the records, and the same object runs in the lock-step runner and in a
+process.
 
 A node's vectors are its law's declared blocks (nodes/common.py): `P` (parameters, packed
 from the config by name), `S` (state), `T` (the arm terms), `ix` (the index table into its
-signal vector, topology.py). Every node has: `name`, `law` (its scheme's Law for its role), `P`, `S`, `T`, `coef`, `ix`, `closed`, `guard`, `cmd` (the command's columns
+signal vector, topology.py). Every node has: `name`, `law` (its scheme's Law for its role),
+`P`, `S`, `T`, `coef`, `ix`, `closed`, `guard`, `cmd` (the command's columns
 in the vector: F_cmd or tau), `warm_up(row)`, `tick(t_ns, row, g, entered_safe)`, and
 `params` (P by name), `pre_tick(obs)`: what runs in Python before the kernel (Pinocchio's terms where there is no
 closed form, the filterpy recursion of a "recursive" observer), `python_steps` naming it.

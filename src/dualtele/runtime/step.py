@@ -33,6 +33,7 @@ from dualtele.blocks import Block, Field
 from dualtele.jit import kernel, specialize
 from dualtele.messages.codec import HEADER, MAGIC, SENDER_IDS, VERSION, kind_of
 from dualtele.runtime.table import AddressTable, view1, view2, view3
+from dualtele.schemes import registry
 from dualtele.safety.divergence import row_beyond
 from dualtele.safety.state import GF, GI, guard_update
 from dualtele.transport.channel import CI, links, poll
@@ -145,7 +146,6 @@ def node_step_at(t_ns, obs, tr, lq, lb, tab):
 
 def law_bindings(scheme: str) -> dict:
     """The globals `for_scheme` binds: the scheme's master and slave tick kernels."""
-    from dualtele.schemes import registry
     s = registry.get(scheme)
     return {"MASTER_TICK": s.master.tick, "SLAVE_TICK": s.slave.tick}
 
