@@ -15,6 +15,7 @@ from pathlib import Path
 
 import matplotlib.figure
 import pytest
+import yaml
 from click.testing import CliRunner
 
 from dualtele.cli import cli
@@ -100,3 +101,16 @@ def test_a_missing_nodes_columns_follow_the_runs_scheme(tmp_path):
     cols = json.loads((out / "columns.json").read_text())
     assert cols["m2"] == Columns.of("m2", "wave").schema() != Columns.of("m2", "paper").schema()
     assert (out / "metrics.json").is_file() and (out / "figures" / "teleoperation.png").is_file()
+
+
+def test_a_run_whose_scheme_file_is_gone_reports_one_message(tmp_path):
+    """A run folder from another machine names a scheme file that is not here: `report` says
+    so (exit 2, one message naming the file) and writes nothing."""
+    out = three_process_folder(tmp_path, "direct")
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    cfg["scheme"] = str(tmp_path / "elsewhere" / "mine.py")
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg))
+    r = CliRunner().invoke(cli, ["report", str(out)])
+    assert r.exit_code == 2, (r.output, r.exception)
+    assert "the run's scheme cannot be loaded here" in r.output and "mine.py: no such file" in r.output, r.output
+    assert not (out / "metrics.json").exists()

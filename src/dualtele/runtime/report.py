@@ -19,6 +19,7 @@ from dualtele.io.chunkwriter import write_problem
 from dualtele.io.metrics import OBJECTIVES, compute_metrics
 from dualtele.io.rundir import OutputError, write_json_atomic
 from dualtele.io.timeseries import Columns, read_timeseries
+from dualtele.schemes import registry
 from dualtele.topology import NODES
 
 
@@ -72,6 +73,10 @@ def report(out: Path) -> dict:
         which = ", ".join(f"{n}: {s['experiment_hash']}" for n, s in stats.items())
         raise OutputError(f"{out}: the three nodes ran different configs ({which})")
     scheme = cfg.get("scheme", "paper")
+    try:
+        scheme = registry.resolve(str(scheme), out)
+    except registry.SchemeError as e:
+        raise OutputError(f"{out}: the run's scheme cannot be loaded here: {e}") from None
     data = {n: read_timeseries(out / f"{n}.csv", columns=report_columns(n, scheme)) for n in NODES}
     empty = [f"{n}.csv" for n in NODES if not len(data[n]["t"])]
     if empty:
@@ -116,7 +121,7 @@ def report(out: Path) -> dict:
         from dualtele.io.figures import write_figures
         d = cfg.get("delays", {})
         try:
-            named = "" if scheme == "paper" else f" ({scheme} scheme)"
+            named = "" if scheme == "paper" else f" ({registry.name_of(scheme)} scheme)"
             write_figures(data, out / "figures", f"{cfg.get('name', 'experiment')}{named}: alpha = {cfg.get('alpha')}, "
                           f"d = ({d.get('d1')}, {d.get('d2')}, {d.get('d3')}) s", scheme)
             from dualtele.io.channel_figure import write_network_figure
