@@ -111,10 +111,10 @@ def run_scheme(task: SchemeTask) -> dict:
     if name == "tdpa":
         entry["dissipated_J"] = dissipated(data, name)
     series = {}
-    for name, (node, act, des) in OBJECTIVES.items():
+    for objective, (node, act, des) in OBJECTIVES.items():
         c = data[node]
         k = _thin(c["t"])
-        series[name] = {"t": c["t"][k], **{f"{w}_{a}": c[f"{col}_{a}"][k] for w, col in (("actual", act), ("desired", des))
+        series[objective] = {"t": c["t"][k], **{f"{w}_{a}": c[f"{col}_{a}"][k] for w, col in (("actual", act), ("desired", des))
                                           for a in ("x", "y")}}
     entry["series"] = series
     if task.free_response:
