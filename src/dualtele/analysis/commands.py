@@ -139,12 +139,13 @@ def stability(config: Path, overrides, sampled, simulate, collocation, solver, a
 def _free_response_only(config, cfg, as_json: bool) -> None:
     """`stability --simulate` of a scheme without a linear model: its free response alone."""
     from dualtele.analysis.freeresponse import free_response
+    from dualtele.schemes.registry import name_of
     fr = free_response(cfg)
     if as_json:
-        click.echo(_json({"config": str(config), "scheme": cfg.scheme, "linear_model": None, "free_response": fr,
-                          "agrees": None}))
+        click.echo(_json({"config": str(config), "scheme": name_of(cfg.scheme), "linear_model": None,
+                          "free_response": fr, "agrees": None}))
         return
-    click.echo(f"{config}: the {cfg.scheme} scheme declares no linear model: no characteristic roots, "
+    click.echo(f"{config}: the {name_of(cfg.scheme)} scheme declares no linear model: no characteristic roots, "
                f"its simulated free response only (docs/stability.md)")
     _print_free(fr, None, "")
 
